@@ -113,6 +113,16 @@ impl MaskRcnn {
         self.backbone.forward(self.input_tensor(pre))
     }
 
+    /// The ResNet body's outputs res2..res5 (the FPN's inputs), for timing the two apart.
+    pub fn bottom_up(&self, pre: &Preprocessed) -> Vec<Tensor<4>> {
+        self.backbone.body.forward(self.input_tensor(pre))
+    }
+
+    /// The FPN on the body's outputs: pyramid levels p2..p6, as [`MaskRcnn::features`] gives.
+    pub fn pyramid(&self, bottom_up: Vec<Tensor<4>>) -> Vec<Tensor<4>> {
+        self.backbone.fpn.forward(bottom_up)
+    }
+
     /// RPN proposals (resized-image coordinates).
     pub fn proposals(&self, features: &[Tensor<4>], pre: &Preprocessed) -> Result<Proposals> {
         self.rpn.forward(features, &self.config, pre.padded, pre.resized)
@@ -139,9 +149,23 @@ impl MaskRcnn {
         proposals: &[[f32; 4]],
         pre: &Preprocessed,
     ) -> Result<BoxHeadOutput> {
-        let pooled = self.box_pooled(features, proposals, pre);
+        self.box_head_on_pooled(self.box_pooled(features, proposals, pre))
+    }
+
+    /// Box head outputs from already pooled features (see [`MaskRcnn::box_pooled`]).
+    pub fn box_head_on_pooled(&self, pooled: Tensor<4>) -> Result<BoxHeadOutput> {
         let (logits, deltas) = self.box_head.predict(self.box_head.features(pooled));
         Ok(BoxHeadOutput { class_logits: readback::floats(logits)?, box_regression: readback::floats(deltas)? })
+    }
+
+    /// Box inference (decoding, score threshold, per-class NMS, top-k) on box head outputs.
+    pub fn box_postprocess(
+        &self,
+        proposals: &[[f32; 4]],
+        out: &BoxHeadOutput,
+        pre: &Preprocessed,
+    ) -> Vec<RawDetection> {
+        box_inference(&self.config, proposals, &out.class_logits, &out.box_regression, pre.resized)
     }
 
     /// Detections in resized-image coordinates.
@@ -155,7 +179,7 @@ impl MaskRcnn {
             return Ok(Vec::new());
         }
         let out = self.box_head(features, &proposals.boxes, pre)?;
-        Ok(box_inference(&self.config, &proposals.boxes, &out.class_logits, &out.box_regression, pre.resized))
+        Ok(self.box_postprocess(&proposals.boxes, &out, pre))
     }
 
     /// Mask-head RoIAlign features of `boxes`.
@@ -191,6 +215,16 @@ impl MaskRcnn {
         };
         let side = probs.dims()[2];
         Ok((readback::floats(probs)?, side))
+    }
+
+    /// The standard mask head's probabilities of each detection's class from already pooled
+    /// features (see [`MaskRcnn::mask_pooled`]); `None` for a PointRend model, whose head samples
+    /// its own features.
+    pub fn mask_head_on_pooled(&self, pooled: Tensor<4>, labels: &[usize]) -> Option<Result<(Vec<f32>, usize)>> {
+        let head = self.mask_head.as_ref()?;
+        let probs = head.probabilities(pooled, labels);
+        let side = probs.dims()[2];
+        Some(readback::floats(probs).map(|v| (v, side)))
     }
 
     /// The standard mask head's logits of each detection's class (`None` for PointRend).
