@@ -1,0 +1,381 @@
+#!/usr/bin/env python3
+"""seg3d against the Python stacks, on the same machine, in one go (issue 8).
+
+Runs the same full-size weights on the same image through
+
+  torch   torchvision's Mask R-CNN (R50-FPN, COCO layout), torch eager, stage by stage
+  ort     ONNX Runtime (CPU) on torchvision's ONNX export of that model, end to end only
+  prn     the PyTorch PointRend reference (tests/reference/detectron2_ref), stage by stage
+  seg3d   seg3d's stage_times benchmark (cargo bench) on each --backends backend, on both models
+
+checks that every side found the same detections as its reference (torch for ort and for
+seg3d's Mask R-CNN, prn for seg3d's PointRend: same count, each reference detection matched
+one to one with the same label, box IoU >= 0.99, score within 1e-3), and prints per model
+and per N detections a Markdown table: the median of --runs runs per stage and end to end,
+the ratio seg3d / each peer, peak resident memory and threads of each side. A side whose
+check fails gets no times, only the reason.
+
+Run from the repository root, on an idle machine:
+
+    /root/venvs/seg3d-ref/bin/pip install -r benches/requirements.txt
+    export CARGO_TARGET_DIR=$HOME/.cache/seg3d-target
+    /root/venvs/seg3d-ref/bin/python benches/compare_peers.py                # everything (long)
+    /root/venvs/seg3d-ref/bin/python benches/compare_peers.py --quick        # smoke test: 1 run, N=10
+    ... --sides torch,ort --detections 100 --runs 7 --backends flex,ndarray --json out.json
+
+Inputs: the TUM desk frame (640x480, resized by both models to 800x1067) from
+$SEG3D_SAMPLE_DATA or ../shared/data/rgbd (tum_desk/color.png); the script stops with an
+error when it is absent. ``--images tum,sample`` adds the repository's data/sample/color.png.
+
+The first run builds, into the cache folder (--cache, default $SEG3D_BENCH_CACHE or
+~/.cache/seg3d-bench; outside the repository, about 0.9 GB in all):
+  * tv_r50_fpn_coco.safetensors, d2_pointrend_r50_fpn_3x_coco.safetensors: full-size seeded
+    weights (about 170 MB each, a few minutes each; benches/peer_weights.py says how) as
+    seg3d weights files (float32 state_dict + {"seg3d_config": ...} metadata);
+  * <name>.json: per image and N the score threshold (midway between the N-th and the
+    (N+1)-th score of an uncapped reference run) that every side is given together with
+    max detections = N, so all keep the same N detections;
+  * tv_r50_fpn_coco_<image>_n<N>.onnx: the ONNX export per (image, N) (threshold and cap baked in).
+
+Each side runs in its own subprocess (peer_sides.py, or cargo bench), so their memory does
+not mix: peak RSS is the child's ru_maxrss from wait4 (seg3d: the peak_rss_kb its benchmark
+reports, since cargo's own process sits in between). Threads: --threads (default: all CPUs)
+for torch (set_num_threads), ONNX Runtime (intra_op_num_threads) and seg3d (RAYON_NUM_THREADS);
+each side reports the count it ran with.
+Python's requirements: benches/requirements.txt (not needed by cargo test or CI).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+SIDES = ["torch", "ort", "prn", "seg3d"]
+STAGES = ["preprocess", "backbone", "fpn", "backbone_fpn", "rpn", "box_roi_align", "box_head", "box_post",
+          "mask_roi_align", "mask_head", "paste"]
+STAGE_LABEL = {"backbone_fpn": "backbone + FPN", "mask_head": "mask head", "box_post": "box post-processing",
+               "box_roi_align": "box RoIAlign", "mask_roi_align": "mask RoIAlign", "box_head": "box head",
+               "paste": "paste masks", "preprocess": "preprocess", "backbone": "backbone (body)", "fpn": "FPN",
+               "rpn": "RPN"}
+MIN_IOU = 0.99
+MAX_SCORE_DIFF = 1e-3
+TV_NAME = "tv_r50_fpn_coco"
+PRN_NAME = "d2_pointrend_r50_fpn_3x_coco"
+
+
+def say(msg: str) -> None:
+    print(f"[compare_peers {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def die(msg: str, code: int = 2) -> None:
+    print(f"\n*** compare_peers: {msg}\n", file=sys.stderr, flush=True)
+    sys.exit(code)
+
+
+# ------------------------------------------------------------------------------ subprocesses
+
+
+def run_child(cmd: list, env=None, cwd=REPO) -> tuple[int, int, float]:
+    """Runs cmd (stdout/stderr passed through to stderr); returns (exit code, peak RSS in kB
+    of the child and its descendants, wall seconds)."""
+    t0 = time.perf_counter()
+    p = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=sys.stderr, stderr=sys.stderr)
+    _, status, ru = os.wait4(p.pid, 0)
+    p.returncode = os.waitstatus_to_exitcode(status)
+    return p.returncode, int(ru.ru_maxrss), time.perf_counter() - t0
+
+
+def python_side(args, side: str, image: Path, n: int) -> dict:
+    with tempfile.TemporaryDirectory() as td:
+        out = Path(td) / "out.json"
+        cmd = [sys.executable, str(HERE / "peer_sides.py"), side, "--cache", str(args.cache), "--image", str(image),
+               "--n", str(n), "--runs", str(args.runs), "--warmup", str(args.warmup), "--threads", str(args.threads),
+               "--out", str(out)]
+        say(f"{side}: N={n}, {image.parent.name}/{image.name}, {args.warmup} warm-up + {args.runs} runs")
+        rc, rss, wall = run_child(cmd)
+        if rc != 0 or not out.exists():
+            return {"error": f"{side} side failed (exit {rc})"}
+        rec = json.loads(out.read_text())
+    rec["peak_rss_kb"] = rss
+    rec["wall_s"] = wall
+    return rec
+
+
+def seg3d_side(args, model: str, backend: str, image: Path, n: int, thresh: float) -> dict:
+    weights = args.cache / f"{model}.safetensors"
+    with tempfile.TemporaryDirectory() as td:
+        out = Path(td) / "out.json"
+        cmd = ["cargo", "bench", "--workspace", "--bench", "stage_times", "--", "--weights", str(weights),
+               "--image", str(image), "--max-detections", str(n), "--score-thresh", repr(thresh),
+               "--backend", backend, "--warmup", str(args.warmup), "--runs", str(args.runs), "--json", str(out)]
+        say(f"seg3d {backend}: {model}, N={n}, {image.parent.name}/{image.name}")
+        rc, rss, wall = run_child(cmd, env=seg3d_env(args))
+        if rc != 0 or not out.exists():
+            return {"error": f"seg3d {backend} failed (exit {rc})"}
+        rec = json.loads(out.read_text())
+    rec["side"] = f"seg3d-{backend}"
+    rec["wait4_rss_kb"] = rss  # includes cargo itself; the table uses the benchmark's own peak_rss_kb
+    rec["wall_s"] = wall
+    return rec
+
+
+def seg3d_env(args) -> dict:
+    env = dict(os.environ)
+    env.setdefault("CARGO_TARGET_DIR", str(Path.home() / ".cache" / "seg3d-target"))
+    env["RAYON_NUM_THREADS"] = str(args.threads)  # flex's pool; stage_times reports it as its threads
+    return env
+
+
+def build_seg3d(args) -> None:
+    """Compiles the benchmark once, before anything is timed (its compile is not a side's run)."""
+    if shutil.which("cargo") is None:
+        die("cargo not found: install Rust or leave seg3d out (--sides torch,ort,prn)")
+    say("building seg3d's stage_times benchmark (cargo bench --no-run)")
+    rc, _, _ = run_child(["cargo", "bench", "--workspace", "--bench", "stage_times", "--no-run"], env=seg3d_env(args))
+    if rc != 0:
+        die(f"cargo bench --bench stage_times --no-run failed (exit {rc})")
+
+
+# ------------------------------------------------------------------------------ checks
+
+
+def iou(a, b) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def compare(ref: list, got: list) -> dict:
+    """One-to-one matching: each reference detection (by descending score) takes the unmatched
+    detection with the same label and the largest IoU. Returns ok, worst IoU / score diff, why."""
+    res = {"ref_count": len(ref), "count": len(got), "worst_iou": None, "worst_score_diff": None}
+    if len(ref) != len(got):
+        return dict(res, ok=False, why=f"{len(got)} detections, reference {len(ref)}")
+    free = list(range(len(got)))
+    worst_iou, worst_ds, bad = 1.0, 0.0, []
+    for i, r in sorted(enumerate(ref), key=lambda t: -t[1]["score"]):
+        cands = [(iou(r["box"], got[j]["box"]), j) for j in free if got[j]["label"] == r["label"]]
+        if not cands:
+            bad.append(f"reference detection {i} (label {r['label']}, score {r['score']:.4f}) unmatched")
+            continue
+        best, j = max(cands)
+        free.remove(j)
+        ds = abs(r["score"] - got[j]["score"])
+        worst_iou, worst_ds = min(worst_iou, best), max(worst_ds, ds)
+        if best < MIN_IOU or ds > MAX_SCORE_DIFF:
+            bad.append(f"detection {i} (label {r['label']}): IoU {best:.4f}, score diff {ds:.2e}")
+    res.update(worst_iou=worst_iou, worst_score_diff=worst_ds)
+    if bad:
+        return dict(res, ok=False, why="; ".join(bad[:3]) + (f" (+{len(bad) - 3} more)" if len(bad) > 3 else ""))
+    return dict(res, ok=True, why="")
+
+
+# ------------------------------------------------------------------------------ table
+
+
+def med(v):
+    return statistics.median(v) if v else None
+
+
+def medians(rec: dict) -> dict:
+    st = {k: med(v) for k, v in rec.get("stages_ms", {}).items()}
+    if "backbone" in st and "fpn" in st and "backbone_fpn" not in st:
+        st["backbone_fpn"] = st["backbone"] + st["fpn"]
+    return st
+
+
+def fmt_ms(v) -> str:
+    if v is None:
+        return "–"
+    return f"{v:.1f}" if v < 100 else f"{v:.0f}"
+
+
+def fmt_ratio(a, b) -> str:
+    if a is None or b is None or b <= 0:
+        return "–"
+    return f"{a / b:.2f}x"
+
+
+def table(title: str, peers: list, seg: list, recs: dict, checks: dict) -> str:
+    """peers / seg: side keys (in recs); recs[side] = record or {"error"}; checks[side] = compare()."""
+    usable = {s: r for s, r in recs.items() if "error" not in r and checks.get(s, {"ok": True})["ok"]}
+    cols = [s for s in peers + seg if s in recs]
+    ratios = [(a, b) for a in seg if a in usable for b in peers if b in usable]
+    head = ["stage"] + [label(s) for s in cols] + [f"{label(a)} / {label(b)}" for a, b in ratios]
+    rows = []
+    m = {s: medians(r) for s, r in usable.items()}
+    for st in STAGES:
+        if not any(st in m.get(s, {}) for s in cols):
+            continue
+        rows.append([STAGE_LABEL[st]] + [fmt_ms(m[s].get(st)) if s in usable else "–" for s in cols]
+                    + [fmt_ratio(m[a].get(st), m[b].get(st)) for a, b in ratios])
+    e2e = {s: med(r.get("end_to_end_ms", [])) for s, r in usable.items()}
+    rows.append(["**end to end**"] + [f"**{fmt_ms(e2e.get(s))}**" if s in usable else "–" for s in cols]
+                + [f"**{fmt_ratio(e2e[a], e2e[b])}**" for a, b in ratios])
+    rss = {s: r.get("peak_rss_kb") for s, r in usable.items()}
+    rows.append(["peak RSS MB"] + [f"{rss[s] / 1024:.0f}" if rss.get(s) else "–" for s in cols]
+                + [fmt_ratio(rss.get(a), rss.get(b)) for a, b in ratios])
+    rows.append(["threads"] + [str(usable[s].get("threads", "–")) if s in usable else "–" for s in cols]
+                + [""] * len(ratios))
+    rows.append(["load ms"] + [fmt_ms(usable[s].get("load_ms")) if s in usable else "–" for s in cols]
+                + [""] * len(ratios))
+    out = [f"### {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    notes = []
+    for s in cols:
+        r = recs[s]
+        if "error" in r:
+            notes.append(f"* {label(s)}: **no result**: {r['error']}")
+        elif s in checks:
+            c = checks[s]
+            vs = label(c["against"])
+            if c["ok"]:
+                notes.append(f"* {label(s)} = {vs}: {c['count']} detections, worst box IoU {c['worst_iou']:.5f}, "
+                             f"worst score diff {c['worst_score_diff']:.1e}")
+            else:
+                notes.append(f"* {label(s)}: **detections differ from {vs}, times not reported**: {c['why']}")
+    return "\n".join(out + [""] + notes + [""])
+
+
+def label(side: str) -> str:
+    return {"torch": "torch eager", "ort": "ONNX Runtime", "prn": "PointRend ref"}.get(side, side)
+
+
+# ------------------------------------------------------------------------------ main
+
+
+def data_dir() -> Path:
+    env = os.environ.get("SEG3D_SAMPLE_DATA")
+    return Path(env) if env else (REPO / ".." / "shared" / "data" / "rgbd").resolve()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sides", default=",".join(SIDES), help="subset of " + ",".join(SIDES))
+    ap.add_argument("--models", default="maskrcnn,pointrend", help="maskrcnn, pointrend or both")
+    ap.add_argument("--runs", type=int, default=5, help="timed runs per side (median reported)")
+    ap.add_argument("--warmup", type=int, default=1)
+    ap.add_argument("--detections", default="10,50,100", help="values of N (max detections)")
+    ap.add_argument("--backends", default="flex", help="seg3d backends: flex[,ndarray,wgpu]")
+    ap.add_argument("--threads", type=int, default=os.cpu_count())
+    ap.add_argument("--images", default="tum", help="tum and/or sample (data/sample/color.png)")
+    ap.add_argument("--cache", type=Path,
+                    default=Path(os.environ.get("SEG3D_BENCH_CACHE", Path.home() / ".cache" / "seg3d-bench")))
+    ap.add_argument("--json", type=Path, help="also write every record and check here")
+    ap.add_argument("--quick", action="store_true", help="smoke test: 1 run, no warm-up, N=10")
+    args = ap.parse_args()
+    if args.quick:
+        args.runs, args.warmup, args.detections = 1, 0, "10"
+    sides = [s for s in args.sides.split(",") if s]
+    if set(sides) - set(SIDES):
+        die(f"unknown side(s) {set(sides) - set(SIDES)}; use {','.join(SIDES)}")
+    models = args.models.split(",")
+    ns = [int(x) for x in args.detections.split(",")]
+    backends = [b for b in args.backends.split(",") if b]
+    args.cache = args.cache.expanduser().resolve()
+    if REPO in args.cache.parents or args.cache == REPO:
+        die(f"--cache {args.cache} is inside the repository: keep the large files outside it")
+
+    tum = data_dir() / "tum_desk" / "color.png"
+    sample = REPO / "data" / "sample" / "color.png"
+    if not tum.exists():
+        die(f"SHARED SAMPLE DATA ABSENT: {tum} not found.\n    Set SEG3D_SAMPLE_DATA to the folder holding "
+            "tum_desk/ (the shared RGB-D frames); the benchmark needs the real TUM desk frame.", 3)
+    images = []
+    for name in args.images.split(","):
+        images.append({"tum": tum, "sample": sample}.get(name) or die(f"unknown image {name}: use tum, sample"))
+
+    # 1. weights, thresholds, ONNX exports (cached)
+    want = (["tv"] if "maskrcnn" in models and ({"torch", "ort", "seg3d"} & set(sides)) else []) + \
+           (["prn"] if "pointrend" in models and ({"prn", "seg3d"} & set(sides)) else [])
+    if want:
+        cmd = [sys.executable, str(HERE / "peer_sides.py"), "prepare", "--cache", str(args.cache),
+               "--calib", f"{tum},{sample}", "--images", ",".join(str(i) for i in images), "--models", ",".join(want),
+               "--ns", ",".join(str(n) for n in ns), "--threads", str(args.threads)]
+        if "ort" in sides and "tv" in want:
+            cmd.append("--onnx")
+        say("preparing weights / thresholds / exports in " + str(args.cache))
+        rc, _, _ = run_child(cmd)
+        if rc != 0:
+            die(f"preparation failed (exit {rc})")
+    if "seg3d" in sides:
+        build_seg3d(args)
+
+    # 2. the runs
+    report = {"args": {k: str(v) for k, v in vars(args).items()}, "cases": []}
+    md = [f"## seg3d vs the Python stacks ({time.strftime('%Y-%m-%d')}, {os.cpu_count()} CPUs, "
+          f"--threads {args.threads}, median of {args.runs} runs after {args.warmup} warm-up)", ""]
+    for model in models:
+        name = TV_NAME if model == "maskrcnn" else PRN_NAME
+        info = json.loads((args.cache / f"{name}.json").read_text()) if (args.cache / f"{name}.json").exists() else {}
+        for image in images:
+            for n in ns:
+                thresh = thresh_for(info, image, n)
+                recs, checks = {}, {}
+                if model == "maskrcnn":
+                    peers, ref = [s for s in ("torch", "ort") if s in sides], "torch"
+                else:
+                    peers, ref = (["prn"] if "prn" in sides else []), "prn"
+                for s in peers:
+                    recs[s] = python_side(args, s, image, n)
+                seg = []
+                if "seg3d" in sides:
+                    for b in backends:
+                        key = f"seg3d {b}"
+                        seg.append(key)
+                        recs[key] = seg3d_side(args, name, b, image, n, thresh)
+                for s, r in recs.items():
+                    if s == ref or "error" in r:
+                        continue
+                    if ref in recs and "error" not in recs[ref]:
+                        checks[s] = dict(compare(recs[ref]["detections"], r["detections"]), against=ref)
+                    else:
+                        checks[s] = {"ok": False, "why": f"no {label(ref)} result to check against", "against": ref}
+                if ref in recs and "error" not in recs[ref] and len(recs[ref]["detections"]) != n:
+                    checks[ref] = {"ok": False, "against": ref,
+                                   "why": f"kept {len(recs[ref]['detections'])} detections, not {n}"}
+                gap = info.get("images", {}).get(image_key(image, info), {}).get("per_n", {}).get(str(n), {})
+                title = (f"{'Mask R-CNN R50-FPN (torchvision COCO)' if model == 'maskrcnn' else 'PointRend R50-FPN (detectron2 COCO)'}"
+                         f", N = {n}, {image.parent.name}/{image.name} (score threshold {thresh:.4f}, gap {gap.get('gap', 0):.1e})")
+                text = table(title, peers, seg, recs, checks)
+                print(text, flush=True)
+                md.append(text)
+                report["cases"].append({"model": model, "image": str(image), "n": n, "score_thresh": thresh,
+                                        "records": recs, "checks": checks})
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=1))
+        say(f"wrote {args.json}")
+    failed = [c for case in report["cases"] for c in case["checks"].values() if not c["ok"]] + \
+             [r for case in report["cases"] for r in case["records"].values() if "error" in r]
+    return 1 if failed else 0
+
+
+def image_key(image: Path, info: dict) -> str:
+    for k, v in info.get("images", {}).items():
+        if Path(v["path"]).resolve() == image.resolve():
+            return k
+    return ""
+
+
+def thresh_for(info: dict, image: Path, n: int) -> float:
+    try:
+        return info["images"][image_key(image, info)]["per_n"][str(n)]["score_thresh"]
+    except KeyError:
+        die(f"no score threshold for {image.name}, N={n} in the cache (preparation incomplete?)")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
