@@ -5,10 +5,11 @@ mod common;
 
 use std::collections::BTreeMap;
 
-use common::{Fixture, Reference, box_distance, boxes_agree, device, load_rgb};
+use common::device;
+use common::parity::low_precision_matches;
 use safetensors::SafeTensors;
 use safetensors::tensor::TensorView;
-use seg3d_model::{MaskRcnn, ModelConfig, ModelError, RgbImage, WeightFile};
+use seg3d_model::{MaskRcnn, ModelConfig, ModelError, WeightFile};
 
 /// The preset's expected tensors equal the reference state dict's names and shapes; returns the
 /// JSON for further checks.
@@ -154,44 +155,12 @@ fn a_missing_file_is_an_io_error_naming_the_path() {
     assert!(err.to_string().contains("/nonexistent/model.safetensors"), "{err}");
 }
 
-/// The reference ran torchvision with the f16/bf16-rounded weights cast back to f32. Scores
-/// are compared as in the parity tests: softmax of class logits of magnitude L (the same model's
-/// f32 fixture gives L) moves by at most 1e-4 * L / 2 when the logits are within 1e-4 * L.
-fn low_precision_matches(file: &str, reference: &str) {
-    let model = MaskRcnn::load(common::fixture_path(file), &device("flex")).unwrap();
-    let fx = Fixture::open(reference);
-    let logit_scale = match Fixture::open("tv_r18n_synth.safetensors").reference("box.class_logits") {
-        Reference::Full(t) => t.values.iter().fold(0.0f64, |m, v| m.max(v.abs())),
-        Reference::Sampled { absmax, .. } => absmax,
-    };
-    let score_tol = (1e-4 * logit_scale / 2.0).max(1e-4) as f32;
-    let (w, h, px) = load_rgb(&common::fixture_path("synthetic.png"));
-    let dets = model.detect(RgbImage::new(w, h, &px).unwrap()).unwrap();
-    let boxes = fx.boxes("det.boxes");
-    let scores = fx.f32s("det.scores");
-    let labels = fx.usizes("det.labels");
-    assert_eq!(dets.len(), boxes.len(), "{file}: number of detections");
-    for i in 0..boxes.len() {
-        let best = dets
-            .iter()
-            .filter(|d| d.label == labels[i])
-            .min_by(|a, b| box_distance(a.bbox, boxes[i]).total_cmp(&box_distance(b.bbox, boxes[i])))
-            .unwrap_or_else(|| panic!("{file}: no detection of label {}", labels[i]));
-        let ok = boxes_agree(best.bbox, boxes[i], w.max(h) as f32) && (best.score - scores[i]).abs() <= score_tol;
-        assert!(
-            ok,
-            "{file}: reference detection {i} {:?} {} not matched (closest {:?} {})",
-            boxes[i], scores[i], best.bbox, best.score
-        );
-    }
-}
-
 #[test]
 fn f16_weights_load_and_match_the_reference() {
-    low_precision_matches("tv_r18n_f16.safetensors", "tv_r18n_f16_synth.safetensors");
+    low_precision_matches(&common::fixture_path("tv_r18n_f16.safetensors"), "tv_r18n_f16_synth.safetensors");
 }
 
 #[test]
 fn bf16_weights_load_and_match_the_reference() {
-    low_precision_matches("tv_r18n_bf16.safetensors", "tv_r18n_bf16_synth.safetensors");
+    low_precision_matches(&common::fixture_path("tv_r18n_bf16.safetensors"), "tv_r18n_bf16_synth.safetensors");
 }

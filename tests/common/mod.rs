@@ -9,9 +9,11 @@ use std::path::{Path, PathBuf};
 
 use safetensors::{Dtype, SafeTensors};
 
-/// The repository root.
+/// The repository root (these helpers are also compiled into member crates' tests, e.g.
+/// `weights-convert/tests/`, whose manifest folder is one level down).
 pub fn repo_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+    manifest.ancestors().find(|d| d.join("tests/fixtures").is_dir()).unwrap_or(manifest).to_path_buf()
 }
 
 /// A file under `tests/fixtures/`.

@@ -87,10 +87,16 @@ pub fn mask_iou(ours: &[bool], reference: &[bool]) -> f64 {
 /// fixture `{prefix}_{model_name}`: detections as in [`match_detections`], the first K masks
 /// (stored bit for bit) at IoU >= 0.99.
 pub fn end_to_end(prefix: &str, model_name: &str, input: &str, backend: &str) {
+    let weights = super::fixture_path(&format!("{prefix}_{model_name}.safetensors"));
+    end_to_end_with(&weights, prefix, model_name, input, backend);
+}
+
+/// [`end_to_end`] with the model loaded from `weights` (a converted copy of the fixture's
+/// weights, say) instead of the fixture's own weights file.
+pub fn end_to_end_with(weights: &std::path::Path, prefix: &str, model_name: &str, input: &str, backend: &str) {
     let Some((w, h, pixels)) = image_for(input) else { return };
     let dev = device(backend);
-    let model =
-        MaskRcnn::load(super::fixture_path(&format!("{prefix}_{model_name}.safetensors")), &dev).expect("model loads");
+    let model = MaskRcnn::load(weights, &dev).expect("model loads");
     let fx = Fixture::open(&format!("{prefix}_{model_name}_{input}.safetensors"));
     let dets = model.detect(RgbImage::new(w, h, &pixels).unwrap()).unwrap();
     let raw: Vec<RawDetection> =
@@ -120,4 +126,39 @@ pub fn end_to_end(prefix: &str, model_name: &str, input: &str, backend: &str) {
         "{backend} {prefix}_{model_name}/{input}: {} detections, worst box IoU {iou:.6}, worst score diff {ds:.2e}, worst mask IoU {worst_mask_iou:.5}",
         dets.len()
     );
+}
+
+/// The f16 / bf16 weights file `weights` end to end on the synthetic image against `reference`
+/// (tv_r18n_f16_synth / tv_r18n_bf16_synth): the reference ran torchvision with the
+/// f16/bf16-rounded weights cast back to f32. Scores are compared as in the parity tests:
+/// softmax of class logits of magnitude L (the same model's f32 fixture gives L) moves by at
+/// most 1e-4 * L / 2 when the logits are within 1e-4 * L.
+pub fn low_precision_matches(weights: &std::path::Path, reference: &str) {
+    let file = weights.display();
+    let model = MaskRcnn::load(weights, &device("flex")).unwrap();
+    let fx = Fixture::open(reference);
+    let logit_scale = match Fixture::open("tv_r18n_synth.safetensors").reference("box.class_logits") {
+        Reference::Full(t) => t.values.iter().fold(0.0f64, |m, v| m.max(v.abs())),
+        Reference::Sampled { absmax, .. } => absmax,
+    };
+    let score_tol = (1e-4 * logit_scale / 2.0).max(1e-4) as f32;
+    let (w, h, px) = load_rgb(&super::fixture_path("synthetic.png"));
+    let dets = model.detect(RgbImage::new(w, h, &px).unwrap()).unwrap();
+    let boxes = fx.boxes("det.boxes");
+    let scores = fx.f32s("det.scores");
+    let labels = fx.usizes("det.labels");
+    assert_eq!(dets.len(), boxes.len(), "{file}: number of detections");
+    for i in 0..boxes.len() {
+        let best = dets
+            .iter()
+            .filter(|d| d.label == labels[i])
+            .min_by(|a, b| box_distance(a.bbox, boxes[i]).total_cmp(&box_distance(b.bbox, boxes[i])))
+            .unwrap_or_else(|| panic!("{file}: no detection of label {}", labels[i]));
+        let ok = boxes_agree(best.bbox, boxes[i], w.max(h) as f32) && (best.score - scores[i]).abs() <= score_tol;
+        assert!(
+            ok,
+            "{file}: reference detection {i} {:?} {} not matched (closest {:?} {})",
+            boxes[i], scores[i], best.bbox, best.score
+        );
+    }
 }
