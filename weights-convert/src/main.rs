@@ -1,1 +1,87 @@
-fn main() {}
+//! `weights-convert`: a torchvision or detectron2 checkpoint in, a seg3d safetensors file out.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, ValueEnum};
+use seg3d_model::ModelConfig;
+use weights_convert::{ModelChoice, OutDtype, Preset, Request};
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum DtypeArg {
+    F32,
+    F16,
+    Bf16,
+}
+
+fn preset_help() -> String {
+    let names: Vec<&str> = Preset::ALL.iter().map(|p| p.name()).collect();
+    format!("The published model the checkpoint is (default: detected from the tensor names): {}", names.join(", "))
+}
+
+/// Convert a torchvision .pth or detectron2 .pkl/.pth checkpoint into a seg3d weights file
+/// (safetensors with the model config and class names in its metadata). Nothing is
+/// downloaded and no pickle code is executed.
+#[derive(Debug, Parser)]
+#[command(name = "weights-convert", version)]
+struct Cli {
+    /// The checkpoint: torch.save .pth/.pt (ZIP or legacy) or a detectron2 .pkl.
+    input: PathBuf,
+    /// The seg3d .safetensors file to write.
+    output: PathBuf,
+    #[arg(long, value_name = "NAME", help = preset_help(), conflicts_with = "config")]
+    preset: Option<String>,
+    /// A seg3d model config (JSON, see docs/model-config.md) for a custom or fine-tuned model.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Stored dtype of the weights.
+    #[arg(long, value_enum, default_value = "f32")]
+    dtype: DtypeArg,
+    /// Drop tensors the model does not use instead of failing (they are listed).
+    #[arg(long)]
+    allow_extra: bool,
+    /// Replace the output if it exists.
+    #[arg(long)]
+    force: bool,
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    let model = if let Some(name) = &cli.preset {
+        let p = Preset::from_name(name).with_context(|| {
+            let names: Vec<&str> = Preset::ALL.iter().map(|p| p.name()).collect();
+            format!("unknown preset `{name}`; the presets are {}", names.join(", "))
+        })?;
+        ModelChoice::Preset(p)
+    } else if let Some(path) = &cli.config {
+        let json =
+            std::fs::read_to_string(path).with_context(|| format!("cannot read the config {}", path.display()))?;
+        let config = ModelConfig::from_json(&json).with_context(|| {
+            format!("{} is not a valid seg3d model config (see docs/model-config.md)", path.display())
+        })?;
+        ModelChoice::Config { config: Box::new(config), source: path.clone() }
+    } else {
+        ModelChoice::Detect
+    };
+    let dtype = match cli.dtype {
+        DtypeArg::F32 => OutDtype::F32,
+        DtypeArg::F16 => OutDtype::F16,
+        DtypeArg::Bf16 => OutDtype::BF16,
+    };
+    let request =
+        Request { input: cli.input, output: cli.output, model, dtype, allow_extra: cli.allow_extra, force: cli.force };
+    let summary =
+        weights_convert::convert(&request).with_context(|| format!("cannot convert {}", request.input.display()))?;
+    println!("{summary}");
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("weights-convert: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

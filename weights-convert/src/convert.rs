@@ -1,0 +1,515 @@
+//! The conversion: read a checkpoint, normalise its names, check every tensor against what
+//! the model needs, and write the seg3d safetensors file (tensors plus the config in the
+//! metadata) atomically: into a temporary file in the output's folder, checked back, then
+//! renamed, so that no partial output is ever left behind.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fmt;
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use safetensors::tensor::TensorView;
+use seg3d_model::config::{CONFIG_METADATA_KEY, Flavour};
+use seg3d_model::{MaskRcnn, ModelConfig, WeightFile};
+
+use crate::checkpoint::{Checkpoint, SourceFormat};
+use crate::error::{ConvertError, Mismatch, ShapeMismatch};
+use crate::presets::{self, Preset};
+use crate::tensor::{OutDtype, RawTensor};
+use crate::{pkl, pth, zip};
+
+/// Which model the checkpoint is for.
+#[derive(Debug, Clone)]
+pub enum ModelChoice {
+    /// Find the preset from the tensor names.
+    Detect,
+    /// A named preset.
+    Preset(Preset),
+    /// A custom config (read from `source`).
+    Config {
+        /// The config.
+        config: Box<ModelConfig>,
+        /// The file it came from.
+        source: PathBuf,
+    },
+}
+
+/// One conversion.
+#[derive(Debug, Clone)]
+pub struct Request {
+    /// The checkpoint.
+    pub input: PathBuf,
+    /// The seg3d safetensors file to write.
+    pub output: PathBuf,
+    /// The model.
+    pub model: ModelChoice,
+    /// Stored dtype.
+    pub dtype: OutDtype,
+    /// Drop tensors the model does not use instead of failing.
+    pub allow_extra: bool,
+    /// Replace an existing output.
+    pub force: bool,
+}
+
+/// What a conversion did.
+#[derive(Debug, Clone)]
+pub struct Summary {
+    /// The input.
+    pub input: PathBuf,
+    /// The output.
+    pub output: PathBuf,
+    /// The input's format.
+    pub format: SourceFormat,
+    /// The preset, or `None` for a custom config.
+    pub preset: Option<Preset>,
+    /// Whether the preset was detected from the names (rather than named).
+    pub detected: bool,
+    /// The config file of a custom model.
+    pub config_source: Option<PathBuf>,
+    /// The config written.
+    pub config: ModelConfig,
+    /// Tensors written.
+    pub tensors: usize,
+    /// Their elements.
+    pub parameters: usize,
+    /// Stored dtype.
+    pub dtype: OutDtype,
+    /// Size of the output file.
+    pub bytes: u64,
+    /// Where in the file the state dict was (`model`, `state_dict`), `None` for a bare one.
+    pub state_dict_key: Option<String>,
+    /// Top-level entries beside the state dict, not converted (`optimizer`, ...).
+    pub dropped_entries: Vec<String>,
+    /// State-dict tensors not written, with the reason.
+    pub dropped: Vec<(String, DropReason)>,
+    /// Non-tensor values in the state dict.
+    pub non_tensors: Vec<String>,
+    /// Names that had a `module.` prefix.
+    pub stripped_prefix: usize,
+    /// Tensors stored under the name the model expects (old name, new name).
+    pub renamed: Vec<(String, String)>,
+    /// Things worth knowing that did not stop the conversion.
+    pub warnings: Vec<String>,
+    /// Wall time.
+    pub elapsed: Duration,
+}
+
+/// Why a tensor of the checkpoint was not written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DropReason {
+    /// A batch norm's `num_batches_tracked` counter (training only).
+    BatchCounter,
+    /// detectron2's `pixel_mean` / `pixel_std` buffers (the config holds the normalisation).
+    PixelStats,
+    /// Not used by the model, dropped because of `--allow-extra`.
+    Unused,
+}
+
+impl fmt::Display for DropReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            DropReason::BatchCounter => "num_batches_tracked counters (training only)",
+            DropReason::PixelStats => "pixel_mean/pixel_std buffers (the config holds the input normalisation)",
+            DropReason::Unused => "tensors the model does not use (--allow-extra)",
+        })
+    }
+}
+
+/// Tensors that older or newer reference code names differently: (checkpoint name pattern,
+/// expected name). detectron2's PointRend coarse head was published with `coarse_mask_fc{i}`
+/// and later renamed `fc{i}` (its loader maps between them); seg3d expects the published name.
+fn alias_target(name: &str) -> Option<String> {
+    let rest = name.strip_prefix("roi_heads.mask_head.coarse_head.fc")?;
+    let (index, param) = rest.split_once('.')?;
+    index.parse::<usize>().ok()?;
+    Some(format!("roi_heads.mask_head.coarse_head.coarse_mask_fc{index}.{param}"))
+}
+
+/// Reads a checkpoint file, whatever its format.
+pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, ConvertError> {
+    let data = fs::read(path).map_err(|source| ConvertError::Io { path: path.to_path_buf(), source })?;
+    if zip::is_zip(&data) {
+        return pth::read_zip(&data);
+    }
+    if data.first() == Some(&0x80) {
+        return if pth::is_legacy(&data) { pth::read_legacy(&data) } else { pkl::read(&data) };
+    }
+    // Protocol 0 and 1 pickles start with a container or a global.
+    if matches!(data.first(), Some(b'(' | b'}' | b']' | b'c')) {
+        return pkl::read(&data);
+    }
+    let hint = if data.len() > 8 && data[8] == b'{' {
+        "; it looks like a safetensors file, which needs no conversion if it has seg3d_config metadata".to_string()
+    } else if data.is_empty() {
+        "; the file is empty".to_string()
+    } else {
+        String::new()
+    };
+    Err(ConvertError::UnknownFormat { path: path.to_path_buf(), hint })
+}
+
+/// Deletes the temporary file unless the conversion got as far as renaming it.
+struct TempFile {
+    path: PathBuf,
+    keep: bool,
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        if !self.keep {
+            let _ = fs::remove_file(&self.path);
+        }
+    }
+}
+
+fn temp_path(output: &Path) -> PathBuf {
+    let name = output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    output.with_file_name(format!(".{name}.{}.partial", std::process::id()))
+}
+
+/// The config as JSON with sorted keys (as `docs/model-config.md` describes the metadata).
+fn config_json(config: &ModelConfig) -> String {
+    let value = serde_json::to_value(config).expect("a ModelConfig always serialises");
+    sort_keys(value).to_string()
+}
+
+fn sort_keys(v: serde_json::Value) -> serde_json::Value {
+    match v {
+        serde_json::Value::Object(map) => {
+            let sorted: BTreeMap<String, serde_json::Value> = map.into_iter().map(|(k, v)| (k, sort_keys(v))).collect();
+            serde_json::Value::Object(sorted.into_iter().collect())
+        }
+        serde_json::Value::Array(a) => serde_json::Value::Array(a.into_iter().map(sort_keys).collect()),
+        other => other,
+    }
+}
+
+/// Runs one conversion.
+pub fn convert(req: &Request) -> Result<Summary, ConvertError> {
+    let start = Instant::now();
+    if req.output.exists() && !req.force {
+        return Err(ConvertError::OutputExists(req.output.clone()));
+    }
+    if let (Ok(a), Ok(b)) = (fs::canonicalize(&req.input), fs::canonicalize(&req.output))
+        && a == b
+    {
+        return Err(ConvertError::Format("the output would replace the input; choose another output path".into()));
+    }
+    let ck = read_checkpoint(&req.input)?;
+
+    // Names: strip DataParallel's `module.` prefixes; refuse duplicates.
+    let mut stripped_prefix = 0;
+    let mut tensors: Vec<(String, RawTensor)> = Vec::with_capacity(ck.tensors.len());
+    let mut seen: HashMap<String, String> = HashMap::new();
+    for (name, t) in ck.tensors {
+        let mut short = name.as_str();
+        while let Some(rest) = short.strip_prefix("module.") {
+            short = rest;
+        }
+        if short.len() != name.len() {
+            stripped_prefix += 1;
+        }
+        if let Some(first) = seen.insert(short.to_string(), name.clone()) {
+            return Err(ConvertError::Format(format!("`{first}` and `{name}` are the same tensor `{short}`")));
+        }
+        tensors.push((short.to_string(), t));
+    }
+
+    let (config, preset, detected, model_label, config_source) = match &req.model {
+        ModelChoice::Detect => {
+            let names: Vec<&str> = tensors.iter().map(|(n, _)| n.as_str()).collect();
+            let p = presets::detect(&names).map_err(ConvertError::NoPreset)?;
+            (p.config(), Some(p), true, format!("preset {p} (detected from the tensor names)"), None)
+        }
+        ModelChoice::Preset(p) => (p.config(), Some(*p), false, format!("preset {p}"), None),
+        ModelChoice::Config { config, source } => {
+            config
+                .validate()
+                .map_err(|e| ConvertError::Config { path: Some(source.clone()), reason: e.to_string() })?;
+            ((**config).clone(), None, false, format!("the config {}", source.display()), Some(source.clone()))
+        }
+    };
+    if let Some(found) = presets::flavour_of(tensors.iter().map(|(n, _)| n.as_str()))
+        && found != config.flavour
+    {
+        return Err(ConvertError::WrongModel {
+            model: model_label,
+            reason: format!(
+                "it is a {} model (expects {}) but the checkpoint has {}",
+                presets::flavour_name(config.flavour),
+                presets::flavour_prefix(config.flavour),
+                presets::flavour_prefix(found)
+            ),
+        });
+    }
+
+    let expected = MaskRcnn::expected_tensors(&config)?;
+    let expected_shapes: HashMap<&str, &[usize]> = expected.iter().map(|(n, s)| (n.as_str(), s.as_slice())).collect();
+
+    // Drops and renames.
+    let mut dropped = Vec::new();
+    let mut renamed = Vec::new();
+    let mut warnings = Vec::new();
+    let present: std::collections::HashSet<String> = tensors.iter().map(|(n, _)| n.clone()).collect();
+    let mut kept: HashMap<String, RawTensor> = HashMap::new();
+    let mut order: Vec<String> = Vec::new();
+    for (name, t) in tensors {
+        if expected_shapes.contains_key(name.as_str()) {
+            order.push(name.clone());
+            kept.insert(name, t);
+            continue;
+        }
+        if name == "num_batches_tracked" || name.ends_with(".num_batches_tracked") {
+            dropped.push((name, DropReason::BatchCounter));
+            continue;
+        }
+        if config.flavour == Flavour::Detectron2 && (name == "pixel_mean" || name == "pixel_std") {
+            let want = if name == "pixel_mean" { config.input.pixel_mean } else { config.input.pixel_std };
+            if let Ok(v) = t.to_f32()
+                && v.len() == 3
+                && v.iter().zip(want).any(|(a, b)| (a - b).abs() > 1e-3 * b.abs().max(1.0))
+            {
+                warnings.push(format!(
+                    "the checkpoint's {name} is {v:?} but the config's input.{name} is {want:?}: the config decides"
+                ));
+            }
+            dropped.push((name, DropReason::PixelStats));
+            continue;
+        }
+        if let Some(target) = alias_target(&name)
+            && expected_shapes.contains_key(target.as_str())
+            && !present.contains(&target)
+        {
+            renamed.push((name.clone(), target.clone()));
+            order.push(target.clone());
+            kept.insert(target, t);
+            continue;
+        }
+        order.push(name.clone());
+        kept.insert(name, t);
+    }
+
+    // Check every tensor before writing anything.
+    let mut mismatch = Mismatch::default();
+    for (name, shape) in &expected {
+        match kept.get(name) {
+            None => mismatch.missing.push((name.clone(), shape.clone())),
+            Some(t) if t.shape != *shape => mismatch.shapes.push(ShapeMismatch {
+                name: name.clone(),
+                expected: shape.clone(),
+                found: t.shape.clone(),
+            }),
+            Some(_) => {}
+        }
+    }
+    let mut unexpected: Vec<String> =
+        order.iter().filter(|n| !expected_shapes.contains_key(n.as_str())).cloned().collect();
+    if !req.allow_extra {
+        mismatch.unexpected = unexpected.clone();
+    }
+    if !mismatch.is_empty() {
+        mismatch.missing.sort();
+        mismatch.shapes.sort_by(|a, b| a.name.cmp(&b.name));
+        mismatch.unexpected.sort();
+        let hint = if mismatch.shapes.is_empty() && mismatch.missing.is_empty() {
+            ". Pass --allow-extra to drop the unused tensors".to_string()
+        } else if matches!(req.model, ModelChoice::Config { .. }) {
+            ". Fix the config (docs/model-config.md) so that it describes this checkpoint".to_string()
+        } else {
+            ". If this is a fine-tuned or custom model (other classes, other widths), describe it in a config \
+             (docs/model-config.md) and pass --config FILE"
+                .to_string()
+        };
+        return Err(ConvertError::Mismatch { model: model_label, mismatch, hint });
+    }
+    unexpected.sort();
+    dropped.extend(unexpected.into_iter().map(|n| (n, DropReason::Unused)));
+
+    // Encode in the expected order and write.
+    let mut encoded: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::with_capacity(expected.len());
+    let mut parameters = 0;
+    for (name, shape) in &expected {
+        let t = &kept[name];
+        let bytes = t.encode(req.dtype).map_err(|source| ConvertError::Tensor { name: name.clone(), source })?;
+        parameters += t.numel();
+        encoded.push((name.clone(), shape.clone(), bytes));
+    }
+    let views = encoded
+        .iter()
+        .map(|(n, s, b)| TensorView::new(req.dtype.safetensors(), s.clone(), b).map(|v| (n.clone(), v)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let metadata = HashMap::from([(CONFIG_METADATA_KEY.to_string(), config_json(&config))]);
+    let bytes = write_atomically(&req.output, views, metadata, &expected)?;
+
+    Ok(Summary {
+        input: req.input.clone(),
+        output: req.output.clone(),
+        format: ck.format,
+        preset,
+        detected,
+        config_source,
+        config,
+        tensors: expected.len(),
+        parameters,
+        dtype: req.dtype,
+        bytes,
+        state_dict_key: ck.state_dict_key,
+        dropped_entries: ck.other_entries,
+        dropped,
+        non_tensors: ck.non_tensors,
+        stripped_prefix,
+        renamed,
+        warnings,
+        elapsed: start.elapsed(),
+    })
+}
+
+/// Serialises into a temporary file next to `output`, opens it again as a seg3d weights file
+/// (config parses, every expected tensor present), then renames it over `output`. Returns
+/// the size written.
+fn write_atomically(
+    output: &Path,
+    views: Vec<(String, TensorView<'_>)>,
+    metadata: HashMap<String, String>,
+    expected: &[(String, Vec<usize>)],
+) -> Result<u64, ConvertError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| ConvertError::Io { path, source }
+    };
+    let mut temp = TempFile { path: temp_path(output), keep: false };
+    let serialized = safetensors::serialize(views, Some(metadata))?;
+    let mut file = fs::OpenOptions::new().write(true).create_new(true).open(&temp.path).map_err(io(&temp.path))?;
+    file.write_all(&serialized).map_err(io(&temp.path))?;
+    file.sync_all().map_err(io(&temp.path))?;
+    drop(file);
+    drop(serialized);
+    let written = WeightFile::open(&temp.path)?;
+    written.config()?;
+    let infos = written.tensor_infos()?;
+    if infos.len() != expected.len() {
+        return Err(ConvertError::Format(format!(
+            "the written file holds {} tensors instead of {}",
+            infos.len(),
+            expected.len()
+        )));
+    }
+    drop(written);
+    let bytes = fs::metadata(&temp.path).map_err(io(&temp.path))?.len();
+    fs::rename(&temp.path, output).map_err(io(output))?;
+    temp.keep = true;
+    Ok(bytes)
+}
+
+fn thousands(n: u64) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i).is_multiple_of(3) {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
+fn short_list(names: &[String]) -> String {
+    const SHOWN: usize = 3;
+    let mut s = names.iter().take(SHOWN).cloned().collect::<Vec<_>>().join(", ");
+    if names.len() > SHOWN {
+        s.push_str(&format!(", ... ({} more)", names.len() - SHOWN));
+    }
+    s
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "converted {} ({}) -> {}", self.input.display(), self.format, self.output.display())?;
+        let model = match (&self.preset, &self.config_source) {
+            (Some(p), _) if self.detected => format!("preset {p} (detected from the tensor names)"),
+            (Some(p), _) => format!("preset {p}"),
+            (None, Some(src)) => format!("custom config {}", src.display()),
+            (None, None) => "custom config".to_string(),
+        };
+        let classes = match self.config.flavour {
+            Flavour::Torchvision => self.config.num_classes - 1,
+            Flavour::Detectron2 => self.config.class_names.len(),
+        };
+        writeln!(f, "  model:      {model}; {}, {classes} classes", presets::flavour_name(self.config.flavour))?;
+        if let Some(key) = &self.state_dict_key {
+            writeln!(f, "  state dict: the file's \"{key}\" entry")?;
+        }
+        writeln!(
+            f,
+            "  tensors:    {} ({} parameters), stored as {}",
+            self.tensors,
+            thousands(self.parameters as u64),
+            self.dtype
+        )?;
+        writeln!(f, "  written:    {} bytes", thousands(self.bytes))?;
+        if !self.dropped_entries.is_empty() {
+            writeln!(f, "  not converted (not needed for inference): {}", self.dropped_entries.join(", "))?;
+        }
+        for reason in [DropReason::BatchCounter, DropReason::PixelStats, DropReason::Unused] {
+            let names: Vec<String> =
+                self.dropped.iter().filter(|(_, r)| *r == reason).map(|(n, _)| n.clone()).collect();
+            if !names.is_empty() {
+                writeln!(f, "  dropped {} {reason}: {}", names.len(), short_list(&names))?;
+            }
+        }
+        if !self.non_tensors.is_empty() {
+            writeln!(
+                f,
+                "  dropped {} non-tensor state dict entries: {}",
+                self.non_tensors.len(),
+                short_list(&self.non_tensors)
+            )?;
+        }
+        if self.stripped_prefix > 0 {
+            writeln!(f, "  stripped the `module.` prefix of {} names", self.stripped_prefix)?;
+        }
+        for (old, new) in &self.renamed {
+            writeln!(f, "  renamed {old} -> {new}")?;
+        }
+        for w in &self.warnings {
+            writeln!(f, "  warning: {w}")?;
+        }
+        write!(f, "  time:       {:.2} s", self.elapsed.as_secs_f64())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_current_pointrend_coarse_names_map_to_the_published_ones() {
+        assert_eq!(
+            alias_target("roi_heads.mask_head.coarse_head.fc2.weight").as_deref(),
+            Some("roi_heads.mask_head.coarse_head.coarse_mask_fc2.weight")
+        );
+        assert_eq!(alias_target("roi_heads.mask_head.coarse_head.prediction.weight"), None);
+        assert_eq!(alias_target("roi_heads.box_head.fc1.weight"), None);
+    }
+
+    #[test]
+    fn config_json_has_sorted_keys_and_round_trips() {
+        let c = Preset::PointRendR50Fpn3x.config();
+        let json = config_json(&c);
+        assert_eq!(ModelConfig::from_json(&json).unwrap(), c);
+        let a = json.find("\"anchors\"").unwrap();
+        let b = json.find("\"backbone\"").unwrap();
+        let z = json.find("\"rpn\"").unwrap();
+        assert!(a < b && b < z, "{json}");
+    }
+
+    #[test]
+    fn thousands_separators() {
+        assert_eq!(thousands(0), "0");
+        assert_eq!(thousands(999), "999");
+        assert_eq!(thousands(1000), "1,000");
+        assert_eq!(thousands(44_401_393), "44,401,393");
+    }
+}
