@@ -1,0 +1,109 @@
+//! # seg3d-synth
+//!
+//! Synthetic RGB-D tabletop scenes with exact ground truth, for testing and training seg3d on
+//! data anyone can regenerate: a room (floor, walls, ceiling), a table, and 1 to 8 objects of
+//! the classes box, book, cup, bottle and ball with real-world sizes ([`ObjectClass`]), built
+//! from boxes, cylinders, cone frustums and spheres ([`Primitive`]), resting on the table at
+//! random positions and yaw, with random colours and simple textures ([`Material`]), seen by a
+//! pinhole camera from 0.5 to 4 m ([`SceneConfig`]).
+//!
+//! Each pixel is one ray through its centre ([`render()`]): z depth, instance label and a
+//! Lambert-shaded colour with hard shadows. Optional sensor noise ([`NoiseConfig`]) mimics a
+//! stereo depth camera: error growing as z², holes beside depth edges, flying pixels at
+//! object borders, dropout.
+//!
+//! Determinism: all randomness comes from a seeded PCG32 ([`Rng`]) and all geometry uses only
+//! exact IEEE operations (no `sin`/`cos`/`ln`/`powf` from the platform library, see
+//! [`math::sin_cos_deg`]), so a seed gives the same bytes on every platform. The scene and the
+//! noise use separate streams: turning noise on does not move the objects.
+//!
+//! A scene folder ([`write_scene`]) holds `color.png`, `depth.png` (16-bit, millimetres by
+//! default), `labels.png` (16-bit, 0 = background, value `id` = object `id`), `camera.json`
+//! (seg3d-lift's camera layout) and `ground_truth.json` ([`GroundTruth`]). `seg3d lift` reads
+//! the first four as they are.
+//!
+//! ```
+//! use seg3d_synth::{SceneConfig, SynthConfig, synthesize};
+//!
+//! let config = SynthConfig { scene: SceneConfig { width: 160, height: 120, ..SceneConfig::default() }, noise: None };
+//! let frame = synthesize(&config, 42, 0)?;
+//! assert!(!frame.ground_truth.objects.is_empty());
+//! let again = synthesize(&config, 42, 0)?;
+//! assert_eq!(frame.depth_u16, again.depth_u16);
+//! # Ok::<(), seg3d_synth::SynthError>(())
+//! ```
+#![warn(missing_docs)]
+
+pub mod classes;
+pub mod error;
+pub mod ground_truth;
+pub mod math;
+pub mod noise;
+pub mod render;
+pub mod rng;
+pub mod scene;
+pub mod shapes;
+pub mod texture;
+pub mod writer;
+
+pub use classes::{Dimensions, ObjectClass};
+pub use error::{Result, SynthError};
+pub use ground_truth::GroundTruth;
+pub use noise::NoiseConfig;
+pub use render::{Render, render};
+pub use rng::Rng;
+pub use scene::{Scene, SceneConfig};
+pub use shapes::Primitive;
+pub use texture::Material;
+pub use writer::write_scene;
+
+/// What to generate: the scenes and, optionally, sensor noise.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SynthConfig {
+    /// Scene parameters.
+    pub scene: SceneConfig,
+    /// Sensor noise; `None` for exact depth and colour.
+    pub noise: Option<NoiseConfig>,
+}
+
+/// One generated scene: the scene, its noise-free render and what is written.
+#[derive(Clone, Debug)]
+pub struct SynthFrame {
+    /// The scene.
+    pub scene: Scene,
+    /// The noise-free render (labels are always exact).
+    pub clean: Render,
+    /// The written depth, metres (noisy when noise is on).
+    pub depth_m: Vec<f64>,
+    /// The written depth in PNG units (`depth_scale` per metre, 0 = none).
+    pub depth_u16: Vec<u16>,
+    /// The written colour, 8-bit RGB (noisy when noise is on).
+    pub color: Vec<u8>,
+    /// The ground truth.
+    pub ground_truth: GroundTruth,
+}
+
+/// Generates and renders scene `index` for `seed`.
+pub fn synthesize(config: &SynthConfig, seed: u64, index: u64) -> Result<SynthFrame> {
+    if let Some(n) = &config.noise {
+        n.validate()?;
+    }
+    let scene = Scene::generate(&config.scene, seed, index)?;
+    Ok(frame_of(scene, config.noise, seed, index))
+}
+
+/// Renders a given (e.g. hand-built) scene, adds the noise, and forms its ground truth.
+pub fn frame_of(scene: Scene, noise: Option<NoiseConfig>, seed: u64, index: u64) -> SynthFrame {
+    let clean = render(&scene);
+    let (depth_m, color) = match &noise {
+        None => (clean.depth_m.clone(), clean.color.clone()),
+        Some(n) => {
+            let mut rng = Rng::new(seed, 2 * index + 1);
+            noise::apply(n, clean.width, clean.height, &clean.depth_m, &clean.color, &mut rng)
+        }
+    };
+    let scale = scene.camera.depth_scale.unwrap_or(1000.0);
+    let depth_u16 = writer::quantize_depth(&depth_m, scale);
+    let ground_truth = GroundTruth::new(&scene, &clean, seed, index, noise);
+    SynthFrame { scene, clean, depth_m, depth_u16, color, ground_truth }
+}

@@ -1,0 +1,422 @@
+//! A scene: the camera (intrinsics and pose), the room, the table, the light and the objects,
+//! and how a seed becomes one.
+//!
+//! World frame: z up, the floor at z = 0, the table centred on the origin with its top at
+//! z = `table.height`. The camera looks at a point on the table top from `distance` metres, from
+//! an azimuth around the table's front (-y) side and an elevation above the table plane.
+
+use seg3d_lift::{Camera, DepthKind};
+use serde::{Deserialize, Serialize};
+
+use crate::classes::{Dimensions, ObjectClass};
+use crate::error::{Result, SynthError};
+use crate::math::{M3, V3, sin_cos_deg};
+use crate::render;
+use crate::rng::Rng;
+use crate::shapes::Primitive;
+use crate::texture::{Material, Pattern, hsv, random_object_material};
+
+/// What to generate. Every field has a default ([`SceneConfig::default`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SceneConfig {
+    /// Image width, pixels (default 640).
+    pub width: u32,
+    /// Image height, pixels (default 480).
+    pub height: u32,
+    /// Focal length, pixels (default `525 * width / 640`, a Kinect's field of view).
+    pub focal_px: Option<f64>,
+    /// Camera-to-target distance range, metres (default 0.5 to 4; the paper tests 2 to 4).
+    pub distance_m: [f64; 2],
+    /// Camera elevation above the table plane, degrees (default 15 to 45).
+    pub elevation_deg: [f64; 2],
+    /// Camera azimuth around the table's front, degrees (default -40 to 40).
+    pub azimuth_deg: [f64; 2],
+    /// Number of objects, inclusive (default 1 to 8).
+    pub objects: [u32; 2],
+    /// Classes to draw from (default all five).
+    pub classes: Vec<ObjectClass>,
+    /// An object with fewer visible pixels is removed from the scene (default 20).
+    pub min_visible_px: usize,
+    /// Depth PNG units per metre (default 1000: millimetres).
+    pub depth_scale: f64,
+}
+
+impl Default for SceneConfig {
+    fn default() -> Self {
+        SceneConfig {
+            width: 640,
+            height: 480,
+            focal_px: None,
+            distance_m: [0.5, 4.0],
+            elevation_deg: [15.0, 45.0],
+            azimuth_deg: [-40.0, 40.0],
+            objects: [1, 8],
+            classes: ObjectClass::ALL.to_vec(),
+            min_visible_px: 20,
+            depth_scale: 1000.0,
+        }
+    }
+}
+
+impl SceneConfig {
+    /// Rejects values that cannot make a scene, naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(SynthError::InvalidConfig(m));
+        if self.width < 16 || self.height < 16 || self.width > 8192 || self.height > 8192 {
+            return bad(format!("image size {}x{} must be between 16 and 8192 pixels a side", self.width, self.height));
+        }
+        if let Some(f) = self.focal_px
+            && !(f.is_finite() && f > 0.0)
+        {
+            return bad(format!("focal length {f} px must be finite and positive"));
+        }
+        let [d0, d1] = self.distance_m;
+        if !(d0.is_finite() && d1.is_finite() && 0.3 <= d0 && d0 <= d1 && d1 <= 10.0) {
+            return bad(format!("distance range {d0}..{d1} m must satisfy 0.3 <= min <= max <= 10"));
+        }
+        let [e0, e1] = self.elevation_deg;
+        if !(0.0 <= e0 && e0 <= e1 && e1 <= 80.0) {
+            return bad(format!("elevation range {e0}..{e1} degrees must satisfy 0 <= min <= max <= 80"));
+        }
+        let [a0, a1] = self.azimuth_deg;
+        if !(a0.is_finite() && a1.is_finite() && a0 <= a1) {
+            return bad(format!("azimuth range {a0}..{a1} degrees must be finite with min <= max"));
+        }
+        let [n0, n1] = self.objects;
+        if !(1 <= n0 && n0 <= n1 && n1 <= 64) {
+            return bad(format!("object count range {n0}..{n1} must satisfy 1 <= min <= max <= 64"));
+        }
+        if self.classes.is_empty() {
+            return bad("the class list is empty".into());
+        }
+        if !(self.depth_scale.is_finite() && self.depth_scale > 0.0) {
+            return bad(format!("depth scale {} must be finite and positive", self.depth_scale));
+        }
+        Ok(())
+    }
+
+    /// The camera intrinsics in seg3d-lift's own layout (z depth, this depth scale).
+    pub fn camera(&self) -> Camera {
+        let f = self.focal_px.unwrap_or(525.0 * self.width as f64 / 640.0);
+        let mut c = Camera::pinhole(
+            self.width,
+            self.height,
+            f,
+            f,
+            (self.width as f64 - 1.0) / 2.0,
+            (self.height as f64 - 1.0) / 2.0,
+        );
+        c.depth_scale = Some(self.depth_scale);
+        c.depth_kind = Some(DepthKind::Z);
+        c
+    }
+}
+
+/// Where the camera is: `rotation` maps world directions to camera directions (its rows are
+/// the camera's x right, y down and z forward axes in the world frame).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraPose {
+    /// Centre of projection, world frame, metres.
+    pub position: V3,
+    /// World-to-camera rotation.
+    pub rotation: M3,
+}
+
+impl CameraPose {
+    /// A camera at `eye` looking at `target`, with world z up (the image's "up").
+    pub fn look_at(eye: V3, target: V3) -> CameraPose {
+        let forward = (target - eye).normalized();
+        let right = forward.cross(V3::new(0.0, 0.0, 1.0)).normalized();
+        let down = forward.cross(right);
+        CameraPose { position: eye, rotation: M3::from_rows(right, down, forward) }
+    }
+
+    /// A world point in the camera frame.
+    pub fn to_camera(&self, p: V3) -> V3 {
+        self.rotation.apply(p - self.position)
+    }
+}
+
+/// A piece of static scenery: a cuboid in world coordinates with a material.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Slab {
+    /// The cuboid (world frame).
+    pub shape: Primitive,
+    /// Its surface.
+    pub material: Material,
+}
+
+/// The room the table stands in: the inside of an axis-aligned box.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Room {
+    /// Floor corner, world frame.
+    pub min: V3,
+    /// Ceiling corner, world frame.
+    pub max: V3,
+    /// Floor surface.
+    pub floor: Material,
+    /// Wall surface.
+    pub walls: Material,
+    /// Ceiling surface.
+    pub ceiling: Material,
+}
+
+/// The table: a top slab on four legs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Table {
+    /// Height of the top surface above the floor, metres.
+    pub height: f64,
+    /// Size of the top (x, y), metres.
+    pub size: [f64; 2],
+    /// The top and the legs.
+    pub parts: Vec<Slab>,
+}
+
+/// A point light with ambient fill.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Light {
+    /// World position.
+    pub position: V3,
+    /// Ambient share of the brightness.
+    pub ambient: f64,
+    /// Diffuse share (at normal incidence).
+    pub diffuse: f64,
+}
+
+/// One object on the table.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Object {
+    /// Label value (1-based, in scene order).
+    pub id: u16,
+    /// Class.
+    pub class: ObjectClass,
+    /// Full dimensions.
+    pub dims: Dimensions,
+    /// Centre of the base (on the table top), world frame.
+    pub position: V3,
+    /// Rotation about the vertical axis, degrees.
+    pub yaw_deg: f64,
+    /// Local-to-world rotation.
+    pub rotation: M3,
+    /// The shape, local frame.
+    pub primitives: Vec<Primitive>,
+    /// Surface.
+    pub material: Material,
+    /// Bounding sphere in the local frame: centre height and radius (for ray culling).
+    pub bound: (f64, f64),
+}
+
+impl Object {
+    /// An object of `class` with `dims` and `primitives` resting at `position` turned by `yaw_deg`.
+    pub fn new(
+        id: u16,
+        class: ObjectClass,
+        dims: Dimensions,
+        primitives: Vec<Primitive>,
+        position: V3,
+        yaw_deg: f64,
+        material: Material,
+    ) -> Object {
+        let (s, c) = sin_cos_deg(yaw_deg);
+        let half = V3::new(dims.width, dims.depth, dims.height) * 0.5;
+        Object {
+            id,
+            class,
+            dims,
+            position,
+            yaw_deg,
+            rotation: M3::rot_z(c, s),
+            primitives,
+            material,
+            bound: (dims.height / 2.0, half.norm() * (1.0 + 1e-9) + 1e-9),
+        }
+    }
+
+    /// The centre of the object's full bounding box, world frame.
+    pub fn center(&self) -> V3 {
+        self.position + self.rotation.apply(V3::new(0.0, 0.0, self.dims.height / 2.0))
+    }
+}
+
+/// A whole scene.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scene {
+    /// Intrinsics (seg3d-lift's camera JSON layout).
+    pub camera: Camera,
+    /// Extrinsics.
+    pub pose: CameraPose,
+    /// Camera-to-target distance, metres.
+    pub distance_m: f64,
+    /// Azimuth, degrees (0: from the table's front).
+    pub azimuth_deg: f64,
+    /// Elevation above the table plane, degrees.
+    pub elevation_deg: f64,
+    /// The point looked at, world frame.
+    pub target: V3,
+    /// The room.
+    pub room: Room,
+    /// The table.
+    pub table: Table,
+    /// The light.
+    pub light: Light,
+    /// The objects, `objects[i].id == i + 1`.
+    pub objects: Vec<Object>,
+}
+
+/// A table of the given top size and height, top `thickness` thick, with legs 5 cm square.
+pub fn make_table(size: [f64; 2], height: f64, top: Material, legs: Material) -> Table {
+    let (hx, hy) = (size[0] / 2.0, size[1] / 2.0);
+    let thickness = 0.03;
+    let mut parts = vec![Slab {
+        shape: Primitive::Cuboid { min: [-hx, -hy, height - thickness], max: [hx, hy, height] },
+        material: top,
+    }];
+    for (sx, sy) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
+        let (cx, cy) = (sx * (hx - 0.08), sy * (hy - 0.08));
+        parts.push(Slab {
+            shape: Primitive::Cuboid {
+                min: [cx - 0.025, cy - 0.025, 0.0],
+                max: [cx + 0.025, cy + 0.025, height - thickness],
+            },
+            material: legs,
+        });
+    }
+    Table { height, size, parts }
+}
+
+/// The room's and table's default-looking materials from the generator's stream.
+fn room_and_table(rng: &mut Rng, half: [f64; 2], ceiling: f64, table_size: [f64; 2], table_h: f64) -> (Room, Table) {
+    let wall = hsv(rng.range(0.0, 6.0), rng.range(0.05, 0.3), rng.range(0.6, 0.9));
+    let floor_a = hsv(rng.range(0.3, 1.0), rng.range(0.2, 0.5), rng.range(0.3, 0.6));
+    let floor_b = floor_a.map(|c| c * rng.range(0.6, 0.85));
+    let floor_pattern = if rng.chance(0.5) {
+        Pattern::Checker { period: rng.range(0.3, 0.6) }
+    } else {
+        Pattern::Stripes { axis: 1, period: rng.range(0.2, 0.4) }
+    };
+    let room = Room {
+        min: V3::new(-half[0], -half[1], 0.0),
+        max: V3::new(half[0], half[1], ceiling),
+        floor: Material { base: floor_a, second: floor_b, pattern: floor_pattern, grain: 0.05 },
+        walls: Material::solid(wall, 0.03),
+        ceiling: Material::solid([0.9, 0.9, 0.88], 0.01),
+    };
+    let wood = hsv(rng.range(0.2, 0.7), rng.range(0.3, 0.7), rng.range(0.35, 0.8));
+    let top = Material {
+        base: wood,
+        second: wood.map(|c| c * 0.85),
+        pattern: Pattern::Stripes { axis: 1, period: rng.range(0.02, 0.06) },
+        grain: 0.04,
+    };
+    let legs = Material::solid(wood.map(|c| c * 0.6), 0.02);
+    (room, make_table(table_size, table_h, top, legs))
+}
+
+impl Scene {
+    /// Generates scene `index` of the sequence for `seed`: same seed and index, same scene.
+    ///
+    /// Objects whose visible area is below [`SceneConfig::min_visible_px`] are removed (and
+    /// the rest renumbered); a layout left with fewer than the minimum object count is drawn
+    /// again, up to 50 times.
+    pub fn generate(config: &SceneConfig, seed: u64, index: u64) -> Result<Scene> {
+        config.validate()?;
+        let mut rng = Rng::new(seed, 2 * index);
+        let camera = config.camera();
+        let table_size = [rng.range(1.0, 1.6), rng.range(0.7, 1.0)];
+        let table_h = rng.range(0.72, 0.78);
+        let distance_m = rng.range(config.distance_m[0], config.distance_m[1]);
+        let azimuth_deg = rng.range(config.azimuth_deg[0], config.azimuth_deg[1]);
+        let elevation_deg = rng.range(config.elevation_deg[0], config.elevation_deg[1]);
+        let target = V3::new(rng.range(-0.1, 0.1) * table_size[0], rng.range(-0.1, 0.1) * table_size[1], table_h);
+        let (se, ce) = sin_cos_deg(elevation_deg);
+        let (sa, ca) = sin_cos_deg(azimuth_deg);
+        let eye = target + V3::new(sa * ce, -ca * ce, se) * distance_m;
+        let pose = CameraPose::look_at(eye, target);
+        // The room holds the camera with at least 0.8 m to spare on every side.
+        let half = [
+            (eye.x().abs() + 0.8).max(table_size[0] / 2.0 + 1.0) + rng.range(0.0, 1.5),
+            (eye.y().abs() + 0.8).max(table_size[1] / 2.0 + 1.0) + rng.range(0.0, 1.5),
+        ];
+        let ceiling = (eye.z() + 0.4).max(2.5) + rng.range(0.0, 0.5);
+        let (room, table) = room_and_table(&mut rng, half, ceiling, table_size, table_h);
+        let light = Light {
+            position: V3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), ceiling - 0.1),
+            ambient: rng.range(0.25, 0.4),
+            diffuse: 0.0,
+        };
+        let light = Light { diffuse: 1.0 - light.ambient, ..light };
+        let mut scene = Scene {
+            camera,
+            pose,
+            distance_m,
+            azimuth_deg,
+            elevation_deg,
+            target,
+            room,
+            table,
+            light,
+            objects: Vec::new(),
+        };
+        for _attempt in 0..50 {
+            scene.objects = place_objects(config, &scene, &mut rng);
+            loop {
+                let stats = render::visibility(&scene);
+                let keep: Vec<bool> = stats.iter().map(|&n| n >= config.min_visible_px).collect();
+                if keep.iter().all(|&k| k) {
+                    break;
+                }
+                let mut k = keep.iter();
+                scene.objects.retain(|_| *k.next().unwrap());
+                for (i, o) in scene.objects.iter_mut().enumerate() {
+                    o.id = i as u16 + 1;
+                }
+            }
+            if scene.objects.len() >= config.objects[0] as usize {
+                return Ok(scene);
+            }
+        }
+        Err(SynthError::Layout(format!(
+            "no layout with at least {} visible objects in 50 tries at {distance_m:.2} m (seed {seed}, scene {index}); \
+             lower the minimum object count or the distance",
+            config.objects[0]
+        )))
+    }
+}
+
+/// Draws the objects: count, classes, sizes, colours, and non-overlapping positions on the
+/// part of the table top near the target (so that they are in view).
+fn place_objects(config: &SceneConfig, scene: &Scene, rng: &mut Rng) -> Vec<Object> {
+    let n = rng.int_in(config.objects[0], config.objects[1]);
+    let cam = &scene.camera;
+    // Half the field of view at the target's distance, shrunk so objects stay inside it.
+    let view_x = 0.8 * scene.distance_m * (cam.width as f64 / 2.0) / cam.fx;
+    let view_y = 0.8 * scene.distance_m * (cam.height as f64 / 2.0) / cam.fy;
+    let (hx, hy) = (scene.table.size[0] / 2.0, scene.table.size[1] / 2.0);
+    let mut placed: Vec<(V3, f64)> = Vec::new();
+    let mut objects = Vec::new();
+    for _ in 0..n {
+        for _try in 0..200 {
+            let class = config.classes[rng.below(config.classes.len() as u32) as usize];
+            let (dims, primitives) = class.build(rng);
+            let r = ObjectClass::footprint_radius(&dims);
+            let yaw = rng.range(0.0, 360.0);
+            let material = random_object_material(rng);
+            let x = scene.target.x() + rng.range(-1.0, 1.0) * view_x;
+            let y = scene.target.y() + rng.range(-1.0, 1.0) * view_y;
+            let on_table = x.abs() + r + 0.01 <= hx && y.abs() + r + 0.01 <= hy;
+            let in_view = (x - scene.target.x()).abs() + r <= view_x && (y - scene.target.y()).abs() + r <= view_y;
+            let free = placed.iter().all(|(p, pr)| {
+                let (dx, dy) = (p.x() - x, p.y() - y);
+                dx * dx + dy * dy >= (r + pr + 0.01) * (r + pr + 0.01)
+            });
+            if on_table && in_view && free {
+                let position = V3::new(x, y, scene.table.height);
+                placed.push((position, r));
+                objects.push(Object::new(objects.len() as u16 + 1, class, dims, primitives, position, yaw, material));
+                break;
+            }
+        }
+    }
+    objects
+}
