@@ -10,7 +10,8 @@ Runs the same full-size weights on the same image through
 
 checks that every side found the same detections as its reference (torch for ort and for
 seg3d's Mask R-CNN, prn for seg3d's PointRend: same count, each reference detection matched
-one to one with the same label, box IoU >= 0.99, score within 1e-3), and prints per model
+one to one with the same label, box IoU >= 0.99, score within 1e-3; when the reference side is
+left out, against the reference's cached run from the preparation), and prints per model
 and per N detections a Markdown table: the median of --runs runs per stage and end to end,
 the ratio seg3d / each peer, peak resident memory and threads of each side. A side whose
 check fails gets no times, only the reason.
@@ -240,7 +241,7 @@ def table(title: str, peers: list, seg: list, recs: dict, checks: dict) -> str:
             notes.append(f"* {label(s)}: **no result**: {r['error']}")
         elif s in checks:
             c = checks[s]
-            vs = label(c["against"])
+            vs = label(c["against"])  # a side name, or already a label
             if c["ok"]:
                 notes.append(f"* {label(s)} = {vs}: {c['count']} detections, worst box IoU {c['worst_iou']:.5f}, "
                              f"worst score diff {c['worst_score_diff']:.1e}")
@@ -317,18 +318,21 @@ def main() -> int:
     # 2. the runs
     report = {"args": {k: str(v) for k, v in vars(args).items()}, "cases": []}
     md = [f"## seg3d vs the Python stacks ({time.strftime('%Y-%m-%d')}, {os.cpu_count()} CPUs, "
-          f"--threads {args.threads}, median of {args.runs} runs after {args.warmup} warm-up)", ""]
+          f"--threads {args.threads}, median of {args.runs} runs after {args.warmup} warm-up; times in ms)", ""]
+    print("\n".join(md), flush=True)
     for model in models:
         name = TV_NAME if model == "maskrcnn" else PRN_NAME
+        if model == "maskrcnn":
+            peers, ref = [s for s in ("torch", "ort") if s in sides], "torch"
+        else:
+            peers, ref = (["prn"] if "prn" in sides else []), "prn"
+        if not peers and "seg3d" not in sides:
+            continue  # no side of this model was asked for
         info = json.loads((args.cache / f"{name}.json").read_text()) if (args.cache / f"{name}.json").exists() else {}
         for image in images:
             for n in ns:
                 thresh = thresh_for(info, image, n)
                 recs, checks = {}, {}
-                if model == "maskrcnn":
-                    peers, ref = [s for s in ("torch", "ort") if s in sides], "torch"
-                else:
-                    peers, ref = (["prn"] if "prn" in sides else []), "prn"
                 for s in peers:
                     recs[s] = python_side(args, s, image, n)
                 seg = []
@@ -337,11 +341,17 @@ def main() -> int:
                         key = f"seg3d {b}"
                         seg.append(key)
                         recs[key] = seg3d_side(args, name, b, image, n, thresh)
+                if ref in recs and "error" not in recs[ref]:
+                    ref_dets, against = recs[ref]["detections"], ref
+                else:  # the reference side was not run (or failed): its cached uncapped run's first N
+                    cached = info.get("images", {}).get(image_key(image, info), {}).get("detections")
+                    ref_dets = cached[:n] if cached and len(cached) > n else None
+                    against = f"{label(ref)} (cached run)"
                 for s, r in recs.items():
                     if s == ref or "error" in r:
                         continue
-                    if ref in recs and "error" not in recs[ref]:
-                        checks[s] = dict(compare(recs[ref]["detections"], r["detections"]), against=ref)
+                    if ref_dets is not None:
+                        checks[s] = dict(compare(ref_dets, r["detections"]), against=against)
                     else:
                         checks[s] = {"ok": False, "why": f"no {label(ref)} result to check against", "against": ref}
                 if ref in recs and "error" not in recs[ref] and len(recs[ref]["detections"]) != n:
@@ -355,6 +365,7 @@ def main() -> int:
                 md.append(text)
                 report["cases"].append({"model": model, "image": str(image), "n": n, "score_thresh": thresh,
                                         "records": recs, "checks": checks})
+    report["markdown"] = "\n".join(md)
     if args.json:
         args.json.write_text(json.dumps(report, indent=1))
         say(f"wrote {args.json}")

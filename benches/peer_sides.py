@@ -5,7 +5,7 @@
     peer_sides.py torch|ort|prn --cache DIR --image A.png --n N --runs R --warmup W --threads T --out OUT.json
 
 ``prepare`` builds (once; cached) the full-size seeded weights (peer_weights.py), the score
-threshold per (image, N) from an uncapped reference run, and with ``--onnx`` the ONNX export
+threshold per (image, N) from an uncapped reference run (whose detections it keeps too), and with ``--onnx`` the ONNX export
 of the torchvision model per (image, N) (the export bakes the score threshold and the cap in).
 The timing sides load only cached files and write one JSON record each:
 
@@ -73,7 +73,7 @@ def _tv_uncapped(model, rgb):
     with torch.no_grad():
         out = model([torch.from_numpy(rgb).permute(2, 0, 1).float() / 255])[0]
     rh.score_thresh, rh.detections_per_img = saved
-    return [float(s) for s in out["scores"]]
+    return tv_dets(out)
 
 
 def _prn_uncapped(model, cfg, rgb):
@@ -85,7 +85,7 @@ def _prn_uncapped(model, cfg, rgb):
     with torch.no_grad():
         inst = d2.DefaultPredictor(cfg, model)(rgb[:, :, ::-1])["instances"]
     bp.test_topk_per_image = saved
-    return [float(s) for s in inst.scores]
+    return prn_dets(inst)
 
 
 def _conditioning_tv(model, rgb, n, thresh) -> dict:
@@ -178,7 +178,7 @@ def prepare(args) -> int:
         for img in images:
             ik = f"{img.name}:{sha256(img)[:16]}"
             rec = info["images"].get(ik, {})
-            if all(str(n) in rec.get("per_n", {}) for n in ns):
+            if "detections" in rec and all(str(n) in rec.get("per_n", {}) for n in ns):
                 continue
             if model is None:
                 if which == "tv":
@@ -186,14 +186,19 @@ def prepare(args) -> int:
                 else:
                     model, prn_cfg = pw.load_prn(st)
             rgb = load_rgb(img)
-            scores = _tv_uncapped(model, rgb) if which == "tv" else _prn_uncapped(model, prn_cfg, rgb)
-            per_n = pw.thresholds(scores, ns)
+            dets = _tv_uncapped(model, rgb) if which == "tv" else _prn_uncapped(model, prn_cfg, rgb)
+            scores = [d["score"] for d in dets]
+            per_n = dict(rec.get("per_n", {}), **pw.thresholds(scores, ns))
             for n in ns:
                 th = per_n[str(n)]["score_thresh"]
                 per_n[str(n)]["conditioning"] = (_conditioning_tv(model, rgb, n, th) if which == "tv"
                                                  else _conditioning_prn(model, prn_cfg, rgb, n, th))
             rec = {"path": str(img), "uncapped_detections": len(scores),
-                   "top_scores": [round(s, 4) for s in sorted(scores, reverse=True)[:5]], "per_n": per_n}
+                   "top_scores": [round(s, 4) for s in sorted(scores, reverse=True)[:5]], "per_n": per_n,
+                   # the reference's uncapped detections, by descending score: its first N are
+                   # what it keeps with cap N and the N-th threshold (compare_peers checks seg3d
+                   # against them when the reference side itself is not run)
+                   "detections": sorted(dets, key=lambda d: -d["score"])}
             info["images"][ik] = rec
             side.write_text(json.dumps(info, indent=1, sort_keys=True))
             pw.log(f"{name} on {img.name}: {len(scores)} uncapped detections, "
