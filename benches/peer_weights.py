@@ -21,10 +21,13 @@ anchor deltas, box head biases, class logits with a background offset and per-cl
 shifts from ``class_bias_shifts``, box deltas, mask / coarse / point logits), with the
 stages cached between the steps instead of a full forward pass per statistic. The fixture
 scripts' shift-insensitive box fc6 (a 12544 x 12544 generalised eigenproblem) is replaced by
-seeded fc rows smoothed over the 7x7 grid. The result: scores spread from the 0.05 threshold
-to near 1, hundreds of detection candidates, >100 detections after NMS on the calibration
-frames, so that a cap of N = 10 / 50 / 100 with a score threshold in the gap below the N-th
-score gives every side the same N detections.
+seeded fc rows smoothed over the 7x7 grid. The result on the TUM desk frame: 306 detections
+above torchvision's 0.05 threshold after NMS, scores up to 0.44 (torchvision; 91 classes, so
+1/C = 0.011), and 408 up to 0.88 (PointRend), so that a cap of N = 10 / 50 / 100 with a score
+threshold in the gap below the N-th score gives every side the same N detections. Moving the
+RPN proposals by +-1e-3 px (a port's float rounding) moves those detections by IoU >= 0.9999
+and scores by <= 2.4e-5 (peer_sides.py prepare records this per N), well inside the check's
+IoU 0.99 / score 1e-3.
 
 Files (in the cache folder): ``<name>.safetensors`` (float32 state_dict, metadata
 ``{"seg3d_config": json.dumps(cfg, sort_keys=True)}``, exactly as the references write their
