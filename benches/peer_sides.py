@@ -201,7 +201,7 @@ def prepare(args) -> int:
                    "detections": sorted(dets, key=lambda d: -d["score"])}
             info["images"][ik] = rec
             side.write_text(json.dumps(info, indent=1, sort_keys=True))
-            pw.log(f"{name} on {img.name}: {len(scores)} uncapped detections, "
+            pw.log(f"{name} on {image_tag(img)}: {len(scores)} uncapped detections, "
                    + ", ".join(f"N={n}: thresh {per_n[str(n)]['score_thresh']:.4f} gap {per_n[str(n)]['gap']:.2e}"
                                for n in ns))
         if which == "tv" and args.onnx:
