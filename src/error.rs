@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use seg3d_lift::LiftError;
 use seg3d_model::ModelError;
+use seg3d_synth::SynthError;
 
 /// Exit code: success.
 pub const EXIT_OK: i32 = 0;
@@ -40,6 +41,9 @@ pub enum Error {
     /// Reading inputs, lifting or writing clouds failed.
     #[error(transparent)]
     Lift(#[from] LiftError),
+    /// Generating or writing a synthetic scene failed.
+    #[error(transparent)]
+    Synth(#[from] SynthError),
     /// Writing an output failed.
     #[error("cannot write {path}: {message}")]
     Write {
@@ -66,6 +70,9 @@ impl Error {
             Error::Lift(LiftError::Write { .. }) => EXIT_OTHER,
             Error::Lift(LiftError::Report(_)) => EXIT_OTHER,
             Error::Lift(_) => EXIT_INPUT,
+            Error::Synth(SynthError::InvalidConfig(_) | SynthError::Layout(_)) => EXIT_INPUT,
+            Error::Synth(SynthError::OutputExists { .. }) => EXIT_OUTPUT_EXISTS,
+            Error::Synth(_) => EXIT_OTHER,
             Error::Write { .. } => EXIT_OTHER,
         }
     }

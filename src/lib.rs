@@ -11,6 +11,7 @@ pub mod inputs;
 pub mod outputs;
 pub mod pipeline;
 pub mod render;
+pub mod synth;
 
 pub use backend::Backend;
 pub use error::{Error, Result};

@@ -1,0 +1,160 @@
+//! `seg3d synth`: a folder of seeded synthetic scenes with ground truth ([`seg3d_synth`]), one
+//! sub-folder per scene, and the option parsing it needs.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use seg3d_synth::{NoiseConfig, ObjectClass, SceneConfig, SynthConfig, synthesize, write_scene};
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+
+/// What `seg3d synth` was asked for.
+#[derive(Clone, Debug)]
+pub struct SynthOptions {
+    /// Output folder.
+    pub out: PathBuf,
+    /// Seed.
+    pub seed: u64,
+    /// Number of scenes.
+    pub count: u64,
+    /// Index of the first scene (scenes `first .. first + count`).
+    pub first: u64,
+    /// Image size.
+    pub size: (u32, u32),
+    /// Focal length, px (default the generator's).
+    pub focal: Option<f64>,
+    /// Objects per scene, inclusive.
+    pub objects: (u32, u32),
+    /// Camera-to-target distance range, metres.
+    pub distance: (f64, f64),
+    /// Classes to draw from (default all).
+    pub classes: Option<Vec<String>>,
+    /// Add sensor noise.
+    pub noise: bool,
+    /// Write into an existing folder, replacing the scenes' files.
+    pub force: bool,
+}
+
+/// The name of scene `index`'s folder.
+pub fn scene_dir_name(index: u64) -> String {
+    format!("scene_{index:04}")
+}
+
+/// Parses `WxH`, e.g. `640x480`.
+pub fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let bad = || format!("`{s}` is not an image size; write WxH, e.g. 640x480");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h) = (w.trim().parse::<u32>().map_err(|_| bad())?, h.trim().parse::<u32>().map_err(|_| bad())?);
+    Ok((w, h))
+}
+
+/// Parses `MIN..MAX` (inclusive) or a single `N`.
+pub fn parse_count_range(s: &str) -> std::result::Result<(u32, u32), String> {
+    let bad = || format!("`{s}` is not an object count; write MIN..MAX (e.g. 1..8) or N");
+    match s.split_once("..") {
+        Some((a, b)) => {
+            let b = b.strip_prefix('=').unwrap_or(b);
+            Ok((a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?))
+        }
+        None => {
+            let n = s.trim().parse().map_err(|_| bad())?;
+            Ok((n, n))
+        }
+    }
+}
+
+impl SynthOptions {
+    /// The generator configuration, or a usage error naming the option at fault.
+    pub fn config(&self) -> Result<SynthConfig> {
+        let classes = match &self.classes {
+            None => ObjectClass::ALL.to_vec(),
+            Some(names) => names
+                .iter()
+                .map(|n| n.parse::<ObjectClass>().map_err(|e| Error::Usage(format!("--classes: {e}"))))
+                .collect::<Result<Vec<_>>>()?,
+        };
+        let scene = SceneConfig {
+            width: self.size.0,
+            height: self.size.1,
+            focal_px: self.focal,
+            distance_m: [self.distance.0, self.distance.1],
+            objects: [self.objects.0, self.objects.1],
+            classes,
+            ..SceneConfig::default()
+        };
+        scene.validate().map_err(|e| Error::Usage(e.to_string()))?;
+        if self.count == 0 {
+            return Err(Error::Usage("--count 0: ask for at least one scene".into()));
+        }
+        Ok(SynthConfig { scene, noise: self.noise.then(NoiseConfig::default) })
+    }
+}
+
+/// `synth.json` at the top of the output folder: how to make the folder again.
+#[derive(Serialize)]
+struct SetRecord<'a> {
+    generator: &'static str,
+    seed: u64,
+    first: u64,
+    count: u64,
+    scenes: Vec<String>,
+    scene: &'a SceneConfig,
+    noise: Option<NoiseConfig>,
+}
+
+/// Generates the scenes and writes them; prints one line per scene. Returns the scene folders.
+pub fn run(opts: &SynthOptions) -> Result<Vec<PathBuf>> {
+    let config = opts.config()?;
+    if opts.out.exists() {
+        if !opts.force {
+            return Err(Error::OutputExists(opts.out.clone()));
+        }
+        if !opts.out.is_dir() {
+            return Err(Error::Usage(format!("--out {} exists and is not a folder", opts.out.display())));
+        }
+    }
+    std::fs::create_dir_all(&opts.out).map_err(|e| Error::Write { path: opts.out.clone(), message: e.to_string() })?;
+    let start = Instant::now();
+    let mut dirs = Vec::new();
+    for index in opts.first..opts.first + opts.count {
+        let t0 = Instant::now();
+        let frame = synthesize(&config, opts.seed, index)?;
+        let gen_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let dir = opts.out.join(scene_dir_name(index));
+        write_scene(&dir, &frame, opts.force)?;
+        let gt = &frame.ground_truth;
+        println!(
+            "{}: {} object{} ({}) at {:.2} m, {:.0} ms",
+            scene_dir_name(index),
+            gt.objects.len(),
+            if gt.objects.len() == 1 { "" } else { "s" },
+            gt.class_names.join(", "),
+            gt.camera_pose.distance_m,
+            gen_ms
+        );
+        dirs.push(dir);
+    }
+    let record = SetRecord {
+        generator: concat!("seg3d-synth ", env!("CARGO_PKG_VERSION")),
+        seed: opts.seed,
+        first: opts.first,
+        count: opts.count,
+        scenes: dirs.iter().filter_map(|d| d.file_name()).map(|n| n.to_string_lossy().into_owned()).collect(),
+        scene: &config.scene,
+        noise: config.noise,
+    };
+    write_record(&opts.out.join("synth.json"), &record, opts.force)?;
+    eprintln!("wrote {} scenes to {} in {:.1} s", dirs.len(), opts.out.display(), start.elapsed().as_secs_f64());
+    Ok(dirs)
+}
+
+fn write_record(path: &Path, record: &SetRecord<'_>, force: bool) -> Result<()> {
+    if path.exists() && !force {
+        return Err(Error::OutputExists(path.to_path_buf()));
+    }
+    let mut json = serde_json::to_string_pretty(record)
+        .map_err(|e| Error::Write { path: path.to_path_buf(), message: e.to_string() })?;
+    json.push('\n');
+    std::fs::write(path, json).map_err(|e| Error::Write { path: path.to_path_buf(), message: e.to_string() })
+}
