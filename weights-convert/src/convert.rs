@@ -129,7 +129,7 @@ fn alias_target(name: &str) -> Option<String> {
 
 /// Reads a checkpoint file, whatever its format.
 pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, ConvertError> {
-    let data = fs::read(path).map_err(|source| ConvertError::Io { path: path.to_path_buf(), source })?;
+    let data = fs::read(path).map_err(|error| ConvertError::Io { path: path.to_path_buf(), error })?;
     if zip::is_zip(&data) {
         return pth::read_zip(&data);
     }
@@ -332,7 +332,7 @@ pub fn convert(req: &Request) -> Result<Summary, ConvertError> {
     let mut parameters = 0;
     for (name, shape) in &expected {
         let t = &kept[name];
-        let bytes = t.encode(req.dtype).map_err(|source| ConvertError::Tensor { name: name.clone(), source })?;
+        let bytes = t.encode(req.dtype).map_err(|reason| ConvertError::Tensor { name: name.clone(), reason })?;
         parameters += t.numel();
         encoded.push((name.clone(), shape.clone(), bytes));
     }
@@ -377,7 +377,7 @@ fn write_atomically(
 ) -> Result<u64, ConvertError> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
-        move |source| ConvertError::Io { path, source }
+        move |error| ConvertError::Io { path, error }
     };
     let mut temp = TempFile { path: temp_path(output), keep: false };
     let serialized = safetensors::serialize(views, Some(metadata))?;
@@ -433,10 +433,8 @@ impl fmt::Display for Summary {
             (None, Some(src)) => format!("custom config {}", src.display()),
             (None, None) => "custom config".to_string(),
         };
-        let classes = match self.config.flavour {
-            Flavour::Torchvision => self.config.num_classes - 1,
-            Flavour::Detectron2 => self.config.class_names.len(),
-        };
+        // torchvision lists the background and, for COCO, unused ids named N/A.
+        let classes = self.config.class_names.iter().filter(|c| *c != "__background__" && *c != "N/A").count();
         writeln!(f, "  model:      {model}; {}, {classes} classes", presets::flavour_name(self.config.flavour))?;
         if let Some(key) = &self.state_dict_key {
             writeln!(f, "  state dict: the file's \"{key}\" entry")?;

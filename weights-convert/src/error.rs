@@ -78,12 +78,12 @@ impl Mismatch {
 #[derive(Debug, Error)]
 pub enum ConvertError {
     /// Reading the input or writing the output failed.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
+        /// The OS error (in the message, not a separate source, so it is said once).
+        error: std::io::Error,
     },
     /// The output exists and `--force` was not given.
     #[error("{} already exists; pass --force to replace it", .0.display())]
@@ -130,12 +130,12 @@ pub enum ConvertError {
         hint: String,
     },
     /// One tensor cannot be stored.
-    #[error("tensor `{name}`: {source}")]
+    #[error("tensor `{name}`: {reason}")]
     Tensor {
         /// The tensor.
         name: String,
         /// Why.
-        source: TensorError,
+        reason: TensorError,
     },
     /// The config is invalid.
     #[error("invalid model config{}: {reason}", path.as_ref().map(|p| format!(" {}", p.display())).unwrap_or_default())]
@@ -146,9 +146,9 @@ pub enum ConvertError {
         reason: String,
     },
     /// The model crate refused something (writing the safetensors file, checking it back).
-    #[error("{0}")]
+    #[error(transparent)]
     Model(#[from] seg3d_model::ModelError),
     /// Serialising the safetensors file failed.
-    #[error("writing the safetensors file: {0}")]
+    #[error(transparent)]
     Safetensors(#[from] safetensors::SafeTensorError),
 }

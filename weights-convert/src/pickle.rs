@@ -11,6 +11,7 @@
 //! by every later array). [`load`] turns the final heap graph into a plain tree.
 
 use std::collections::HashMap;
+use std::rc::Rc;
 
 use thiserror::Error;
 
@@ -212,7 +213,8 @@ enum Value {
     Bool(bool),
     Int(i128),
     Float(f64),
-    Str(String),
+    /// Shared: memoising copies the stack top, and a protocol 2 array's data is a str.
+    Str(Rc<str>),
     Ref(usize),
 }
 
@@ -277,7 +279,7 @@ impl Resolver {
             Value::Bool(b) => return Ok(Pickled::Bool(*b)),
             Value::Int(i) => return Ok(Pickled::Int(*i)),
             Value::Float(f) => return Ok(Pickled::Float(*f)),
-            Value::Str(s) => return Ok(Pickled::Str(s.clone())),
+            Value::Str(s) => return Ok(Pickled::Str(s.to_string())),
             Value::Ref(i) => *i,
         };
         if let Some(done) = self.cache.get(&idx) {
@@ -400,10 +402,10 @@ impl<'a> Machine<'a> {
         Ok(n)
     }
 
-    fn utf8(&mut self, n: usize, at: usize) -> Result<String> {
+    fn utf8(&mut self, n: usize, at: usize) -> Result<Rc<str>> {
         let b = self.take(n)?;
         match std::str::from_utf8(b) {
-            Ok(s) => Ok(s.to_string()),
+            Ok(s) => Ok(Rc::from(s)),
             Err(_) => self.malformed(at, "a str is not valid UTF-8"),
         }
     }
@@ -615,14 +617,14 @@ impl<'a> Machine<'a> {
                     let line = self.take_line_bytes()?;
                     let s = decode_raw_unicode_escape(line)
                         .ok_or(PickleError::Malformed { at, reason: "bad raw-unicode-escape string".into() })?;
-                    self.push(Value::Str(s));
+                    self.push(Value::Str(s.into()));
                 }
                 b'T' | b'U' => {
                     // Python 2 str: decoded as latin-1 (pickle.load(..., encoding="latin1")).
                     let n = if op == b'T' { self.u32()? as u64 } else { self.u8()? as u64 };
                     let n = self.length(n, at)?;
                     let s: String = self.take(n)?.iter().map(|&b| b as char).collect();
-                    self.push(Value::Str(s));
+                    self.push(Value::Str(s.into()));
                 }
                 b'B' | b'C' | 0x8e | 0x96 => {
                     let n = match op {
