@@ -6,6 +6,7 @@
 
 pub mod backend;
 pub mod error;
+pub mod eval;
 pub mod font;
 pub mod inputs;
 pub mod outputs;

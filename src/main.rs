@@ -42,6 +42,8 @@ enum Command {
     /// Generate seeded synthetic tabletop scenes with ground truth (colour, depth, labels,
     /// camera, sizes and poses), one folder per scene.
     Synth(SynthArgs),
+    /// COCO mask and box AP on a folder of synth scenes, of a predictions file or a model.
+    Eval(EvalArgs),
 }
 
 #[derive(Args)]
@@ -239,6 +241,44 @@ struct SynthArgs {
     force: bool,
 }
 
+#[derive(Args)]
+struct EvalArgs {
+    /// A folder of scenes as `seg3d synth` writes them.
+    #[arg(long, value_name = "DIR")]
+    scenes: PathBuf,
+    /// COCO results JSON (image_id = scene index, category_id = class position + 1,
+    /// uncompressed RLE segmentation).
+    #[arg(long, value_name = "FILE", required_unless_present = "weights", conflicts_with = "weights")]
+    predictions: Option<PathBuf>,
+    /// Run this model on each scene's colour image instead.
+    #[arg(long, value_name = "FILE")]
+    weights: Option<PathBuf>,
+    /// Burn backend (with --weights).
+    #[arg(long, default_value = "flex", value_parser = parse_backend)]
+    backend: Backend,
+    /// wgpu device (with --weights).
+    #[arg(long, value_name = "N")]
+    device: Option<String>,
+    /// Minimum detection score (with --weights; default the model's).
+    #[arg(long, value_name = "X")]
+    score_thresh: Option<f32>,
+    /// Resize the short side to N px before detection (with --weights).
+    #[arg(long, value_name = "N")]
+    min_size: Option<usize>,
+    /// Cap on the resized long side (with --weights).
+    #[arg(long, value_name = "N")]
+    max_size: Option<usize>,
+    /// Also write the model's predictions as COCO results (with --weights).
+    #[arg(long, value_name = "FILE", requires = "weights")]
+    write_predictions: Option<PathBuf>,
+    /// Write the figures as JSON.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+    /// Replace existing output files.
+    #[arg(long)]
+    force: bool,
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 enum DepthKindArg {
     Z,
@@ -270,6 +310,7 @@ fn main() -> ExitCode {
         Command::Lift(a) => lift(a),
         Command::Inspect(a) => inspect(a).map(|_| EXIT_OK),
         Command::Synth(a) => synth(a).map(|_| EXIT_OK),
+        Command::Eval(a) => eval(a).map(|_| EXIT_OK),
     };
     match outcome {
         Ok(code) => ExitCode::from(code as u8),
@@ -646,6 +687,57 @@ fn synth(a: SynthArgs) -> Result<()> {
         force: a.force,
     };
     seg3d::synth::run(&opts).map(|_| ())
+}
+
+fn eval(a: EvalArgs) -> Result<()> {
+    for p in [&a.out, &a.write_predictions].into_iter().flatten() {
+        if p.exists() && !a.force {
+            return Err(Error::OutputExists(p.clone()));
+        }
+    }
+    let mut ds = seg3d::eval::load_scenes(&a.scenes)?;
+    if let Some(p) = &a.predictions {
+        seg3d::eval::load_predictions(&mut ds, p)?;
+    } else if let Some(weights) = &a.weights {
+        let flags = ModelFlags {
+            weights: weights.clone(),
+            backend: a.backend,
+            device: a.device.clone(),
+            score_thresh: a.score_thresh,
+            classes: None,
+            max_detections: None,
+            subdivision_steps: None,
+            min_size: a.min_size,
+            max_size: a.max_size,
+        };
+        let (model, load_ms) = flags.load()?;
+        eprintln!("loaded {} on {} in {:.0} ms", weights.display(), a.backend, load_ms);
+        let pipeline = Pipeline::new(model, LiftConfig::default())?;
+        let mut results = Vec::new();
+        let mut dropped = 0;
+        for img in &ds.images {
+            let dir = a.scenes.join(&img.name);
+            let camera = inputs::read_camera(&dir.join("camera.json"))?;
+            let frame = inputs::read_frame(&dir.join("color.png"), &dir.join("depth.png"), &camera, None)?;
+            let dets = pipeline.detect(&frame)?;
+            let (r, d) = seg3d::eval::results_from_detections(img.id, camera.width, camera.height, &dets);
+            eprintln!("{}: {} detections, {} of the scenes' classes", img.name, dets.len(), r.len());
+            results.extend(r);
+            dropped += d;
+        }
+        if dropped > 0 {
+            eprintln!("{dropped} detections of classes the scenes do not have were left out");
+        }
+        if let Some(p) = &a.write_predictions {
+            seg3d::eval::write_json(p, &results, a.force)?;
+        }
+        ds.add_predictions(&results, weights).map_err(|e| Error::Input(e.to_string()))?;
+    }
+    let report = seg3d::eval::report(&ds);
+    if let Some(p) = &a.out {
+        seg3d::eval::write_json(p, &report, a.force)?;
+    }
+    Ok(())
 }
 
 fn inspect(a: InspectArgs) -> Result<()> {

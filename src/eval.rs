@@ -1,0 +1,98 @@
+//! `seg3d eval`: COCO mask and box AP ([`seg3d_eval`]) of predictions on a folder of
+//! `seg3d synth` scenes, the predictions read from a COCO results file or made by a model.
+
+use std::path::Path;
+
+use seg3d_eval::{CocoResult, Dataset, IouType, Mask, STAT_NAMES, Summary, evaluate};
+use seg3d_model::Detection;
+use seg3d_synth::ObjectClass;
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+
+/// Reads the scenes' ground truth.
+pub fn load_scenes(dir: &Path) -> Result<Dataset> {
+    if !dir.is_dir() {
+        return Err(Error::Input(format!("scene folder {} does not exist", dir.display())));
+    }
+    seg3d_eval::load_scenes(dir).map_err(|e| Error::Input(e.to_string()))
+}
+
+/// Reads a COCO results file into the dataset.
+pub fn load_predictions(ds: &mut Dataset, path: &Path) -> Result<()> {
+    crate::inputs::exists(path, "predictions file")?;
+    ds.load_predictions(path).map_err(|e| Error::Input(e.to_string()))
+}
+
+/// A model's detections on scene `image_id` as COCO results; detections of classes the scenes
+/// do not have are dropped (returned as the second value).
+pub fn results_from_detections(image_id: u64, width: u32, height: u32, dets: &[Detection]) -> (Vec<CocoResult>, usize) {
+    let mut out = Vec::new();
+    let mut dropped = 0;
+    for d in dets {
+        let Ok(class) = d.class_name.parse::<ObjectClass>() else {
+            dropped += 1;
+            continue;
+        };
+        let bits = d.mask.binary();
+        let mask = Mask::from_fn(width, height, |x, y| bits[(y * width + x) as usize]);
+        let b = d.bbox;
+        out.push(CocoResult {
+            image_id,
+            category_id: seg3d_eval::category_id(class),
+            score: d.score as f64,
+            bbox: Some([b[0] as f64, b[1] as f64, (b[2] - b[0]) as f64, (b[3] - b[1]) as f64]),
+            segmentation: Some(mask.to_rle()),
+        });
+    }
+    (out, dropped)
+}
+
+/// Writes JSON to a new file (an existing one only with `force`).
+pub fn write_json(path: &Path, value: &impl Serialize, force: bool) -> Result<()> {
+    if path.exists() && !force {
+        return Err(Error::OutputExists(path.to_path_buf()));
+    }
+    let mut text = serde_json::to_string_pretty(value)
+        .map_err(|e| Error::Write { path: path.to_path_buf(), message: e.to_string() })?;
+    text.push('\n');
+    std::fs::write(path, text).map_err(|e| Error::Write { path: path.to_path_buf(), message: e.to_string() })
+}
+
+/// The report `seg3d eval --out` writes.
+#[derive(Serialize)]
+pub struct EvalReport {
+    /// Scenes evaluated.
+    pub scenes: usize,
+    /// Ground-truth objects.
+    pub ground_truth: usize,
+    /// Predictions evaluated.
+    pub predictions: usize,
+    /// Names of the `stats` entries.
+    pub stat_names: [&'static str; 12],
+    /// Mask AP.
+    pub segm: Summary,
+    /// Box AP.
+    pub bbox: Summary,
+}
+
+/// Evaluates mask and box AP and prints them.
+pub fn report(ds: &Dataset) -> EvalReport {
+    let segm = evaluate(ds, IouType::Segm);
+    let bbox = evaluate(ds, IouType::Bbox);
+    println!("{:<6} {:>8} {:>8}", "", "mask", "box");
+    for (k, name) in STAT_NAMES.iter().enumerate() {
+        println!("{name:<6} {:>8.4} {:>8.4}", segm.stats[k], bbox.stats[k]);
+    }
+    for ((name, m), (_, b)) in segm.per_category.iter().zip(&bbox.per_category) {
+        println!("AP {name:<6} {m:>5.4} {b:>8.4}");
+    }
+    EvalReport {
+        scenes: ds.images.len(),
+        ground_truth: ds.images.iter().map(|i| i.gts.len()).sum(),
+        predictions: ds.images.iter().map(|i| i.dts.len()).sum(),
+        stat_names: STAT_NAMES,
+        segm,
+        bbox,
+    }
+}

@@ -1,0 +1,136 @@
+//! `seg3d eval` end to end: the committed predictions on `seg3d synth` scenes give
+//! pycocotools' figures (crates/seg3d-eval/tests/fixtures), a model run writes its predictions
+//! and figures, and bad inputs give their exit codes.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn bin() -> String {
+    std::env::var("SEG3D_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_seg3d").to_string())
+}
+
+fn seg3d(args: &[&str]) -> Output {
+    let help = Command::new(bin()).arg("--help").output().expect("the seg3d binary runs");
+    assert!(
+        String::from_utf8_lossy(&help.stdout).contains("eval"),
+        "{} has no eval subcommand: another checkout sharing CARGO_TARGET_DIR replaced it; rebuild, or \
+         point SEG3D_BIN at a copy",
+        bin()
+    );
+    Command::new(bin())
+        .args(args)
+        .env("XDG_RUNTIME_DIR", std::env::var("XDG_RUNTIME_DIR").unwrap_or_else(|_| "/tmp/seg3d-xdg".into()))
+        .output()
+        .expect("the seg3d binary runs")
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+fn ok(o: &Output) {
+    assert!(o.status.success(), "seg3d failed ({:?}):\n{}", o.status.code(), text(o));
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn eval_of_the_committed_predictions_gives_pycocotools_figures() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenes = tmp.path().join("scenes");
+    let s = scenes.to_str().unwrap();
+    ok(&seg3d(&["synth", "--out", s, "--seed", "7", "--count", "8", "--size", "320x240", "--distance", "0.5", "1.5"]));
+    let fixtures = root().join("crates/seg3d-eval/tests/fixtures");
+    let report = tmp.path().join("eval.json");
+    let o = seg3d(&[
+        "eval",
+        "--scenes",
+        s,
+        "--predictions",
+        fixtures.join("predictions.json").to_str().unwrap(),
+        "--out",
+        report.to_str().unwrap(),
+    ]);
+    ok(&o);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("AP50"), "{}", text(&o));
+    let ours = json(&report);
+    let expected = json(&fixtures.join("pycocotools_expected.json"));
+    assert_eq!(ours["scenes"], 8);
+    assert_eq!(ours["predictions"], expected["predictions"]);
+    for key in ["segm", "bbox"] {
+        for k in 0..12 {
+            let (a, b) = (ours[key]["stats"][k].as_f64().unwrap(), expected[key]["stats"][k].as_f64().unwrap());
+            assert!((a - b).abs() <= 1e-3, "{key} {}: {a} vs pycocotools {b}", expected["stat_names"][k]);
+        }
+    }
+    // An existing report is refused.
+    let o = seg3d(&[
+        "eval",
+        "--scenes",
+        s,
+        "--predictions",
+        fixtures.join("predictions.json").to_str().unwrap(),
+        "--out",
+        report.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+}
+
+#[test]
+fn eval_runs_a_model_and_writes_its_predictions() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenes = tmp.path().join("scenes");
+    let s = scenes.to_str().unwrap();
+    ok(&seg3d(&["synth", "--out", s, "--seed", "1", "--size", "160x120"]));
+    let preds = tmp.path().join("preds.json");
+    let report = tmp.path().join("eval.json");
+    let weights = root().join("tests/fixtures/d2_prn.safetensors");
+    let o = seg3d(&[
+        "eval",
+        "--scenes",
+        s,
+        "--weights",
+        weights.to_str().unwrap(),
+        "--min-size",
+        "120",
+        "--write-predictions",
+        preds.to_str().unwrap(),
+        "--out",
+        report.to_str().unwrap(),
+    ]);
+    ok(&o);
+    // The seeded fixture model is untrained: whatever it finds, the files are well formed.
+    assert!(json(&preds).is_array());
+    let r = json(&report);
+    for key in ["segm", "bbox"] {
+        let stats = r[key]["stats"].as_array().unwrap();
+        assert_eq!(stats.len(), 12);
+        assert!(stats.iter().all(|v| (-1.0..=1.0).contains(&v.as_f64().unwrap())), "{key}: {stats:?}");
+    }
+}
+
+#[test]
+fn eval_rejects_bad_inputs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let missing = tmp.path().join("nothing");
+    let o = seg3d(&["eval", "--scenes", missing.to_str().unwrap(), "--predictions", "x.json"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("does not exist"), "{}", text(&o));
+    let o = seg3d(&["eval", "--scenes", missing.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "needs --predictions or --weights: {}", text(&o));
+    let scenes = tmp.path().join("scenes");
+    ok(&seg3d(&["synth", "--out", scenes.to_str().unwrap(), "--size", "160x120"]));
+    let bad = tmp.path().join("bad.json");
+    std::fs::write(&bad, r#"[{"image_id": 99, "category_id": 1, "score": 0.5, "bbox": [0, 0, 1, 1]}]"#).unwrap();
+    let o = seg3d(&["eval", "--scenes", scenes.to_str().unwrap(), "--predictions", bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("no scene has index 99"), "{}", text(&o));
+}
