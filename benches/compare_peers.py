@@ -6,7 +6,7 @@ Runs the same full-size weights on the same image through
   torch   torchvision's Mask R-CNN (R50-FPN, COCO layout), torch eager, stage by stage
   ort     ONNX Runtime (CPU) on torchvision's ONNX export of that model, end to end only
   prn     the PyTorch PointRend reference (tests/reference/detectron2_ref), stage by stage
-  seg3d   seg3d's stage_times benchmark (cargo bench) on each --backends backend, on both models
+  seg3d   seg3d's stage_times benchmark (cargo bench, or --seg3d-bin) on each --backends backend
 
 checks that every side found the same detections as its reference (torch for ort and for
 seg3d's Mask R-CNN, prn for seg3d's PointRend: same count, each reference detection matched
@@ -116,8 +116,9 @@ def seg3d_side(args, model: str, backend: str, image: Path, n: int, thresh: floa
     weights = args.cache / f"{model}.safetensors"
     with tempfile.TemporaryDirectory() as td:
         out = Path(td) / "out.json"
-        cmd = ["cargo", "bench", "--workspace", "--bench", "stage_times", "--", "--weights", str(weights),
-               "--image", str(image), "--max-detections", str(n), "--score-thresh", repr(thresh),
+        runner = [str(args.seg3d_bin), "--bench"] if args.seg3d_bin else \
+            ["cargo", "bench", "--workspace", "--bench", "stage_times", "--"]
+        cmd = runner + ["--weights", str(weights), "--image", str(image), "--max-detections", str(n), "--score-thresh", repr(thresh),
                "--backend", backend, "--warmup", str(args.warmup), "--runs", str(args.runs), "--json", str(out)]
         say(f"seg3d {backend}: {model}, N={n}, {image.parent.name}/{image.name}")
         rc, rss, wall = run_child(cmd, env=seg3d_env(args))
@@ -206,7 +207,8 @@ def fmt_ms(v) -> str:
 def fmt_ratio(a, b) -> str:
     if a is None or b is None or b <= 0:
         return "–"
-    return f"{a / b:.2f}x"
+    r = a / b
+    return f"{r:.2f}x" if r >= 0.1 else f"{r:.3f}x" if r >= 0.001 else f"{r:.1e}x"
 
 
 def table(title: str, peers: list, seg: list, recs: dict, checks: dict) -> str:
@@ -276,6 +278,8 @@ def main() -> int:
     ap.add_argument("--cache", type=Path,
                     default=Path(os.environ.get("SEG3D_BENCH_CACHE", Path.home() / ".cache" / "seg3d-bench")))
     ap.add_argument("--json", type=Path, help="also write every record and check here")
+    ap.add_argument("--seg3d-bin", type=Path,
+                    help="run this prebuilt stage_times binary instead of cargo bench (e.g. one built elsewhere)")
     ap.add_argument("--quick", action="store_true", help="smoke test: 1 run, no warm-up, N=10")
     args = ap.parse_args()
     if args.quick:
@@ -312,7 +316,7 @@ def main() -> int:
         rc, _, _ = run_child(cmd)
         if rc != 0:
             die(f"preparation failed (exit {rc})")
-    if "seg3d" in sides:
+    if "seg3d" in sides and not args.seg3d_bin:
         build_seg3d(args)
 
     # 2. the runs
