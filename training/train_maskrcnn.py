@@ -1,0 +1,248 @@
+#!/usr/bin/env python3
+"""Train the small torchvision-flavour Mask R-CNN that seg3d ships (models/tv_synth_r18n.safetensors).
+
+Run from the repository root with the reference venv (tests/reference/README.md):
+
+    ./target/debug/seg3d synth --out /root/.cache/seg3d-train --seed 1000 --count 600 \
+        --size 320x240 --distance 1 3 --noise
+    /root/venvs/seg3d-ref/bin/python training/train_maskrcnn.py --data /root/.cache/seg3d-train \
+        --out models/tv_synth_r18n.safetensors
+
+The model is torchvision's own ``MaskRCNN`` built from the same modules as the parity
+fixtures (tests/reference/torchvision_reference.py: ``NarrowResNet`` with basic blocks
+[2, 2, 2, 2], i.e. a ResNet-18 at a quarter of its width, FPN, RPN, two-fc box head,
+four-conv mask head), at the scenes' own size (min_size 240, max_size 320: no resizing),
+with anchors 8..128 px (the objects are 6-130 px at 1-3 m). The backbone trains with
+ordinary ``BatchNorm2d`` (nothing pretrained can be downloaded, so it learns from scratch);
+for export the batch-norm statistics are copied into torchvision's ``FrozenBatchNorm2d`` (same
+state_dict names and arithmetic at inference), so the written file is exactly a torchvision
+Mask R-CNN state dict with the seg3d config (docs/model-config.md) in its metadata.
+
+Deterministic on the CPU: one thread, ``torch.use_deterministic_algorithms``, seeded
+sampling and flips; the schedule is a fixed number of iterations (not a time budget).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torchvision
+from PIL import Image
+from safetensors.torch import save_file
+from torch import nn
+from torchvision.models.detection import MaskRCNN
+from torchvision.models.detection.anchor_utils import AnchorGenerator
+from torchvision.models.detection.backbone_utils import BackboneWithFPN
+from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
+from torchvision.models.detection.mask_rcnn import MaskRCNNHeads, MaskRCNNPredictor
+from torchvision.models.detection.rpn import RPNHead
+from torchvision.ops import FrozenBatchNorm2d, MultiScaleRoIAlign
+from torchvision.ops.feature_pyramid_network import LastLevelMaxPool
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests" / "reference"))
+import torchvision_reference as tvref  # noqa: E402  (NarrowResNet, block_class, model_config)
+
+CLASS_NAMES = ["__background__", "box", "book", "cup", "bottle", "ball"]
+SPEC = dict(
+    block="basic",
+    layers=[2, 2, 2, 2],
+    stem=16,
+    widths=[16, 32, 64, 128],
+    fpn=64,
+    fc_dim=256,
+    mask_convs=[64, 64, 64, 64],
+    class_names=CLASS_NAMES,
+    min_size=240,
+    max_size=320,
+)
+ANCHOR_SIZES = ((8,), (16,), (32,), (64,), (128,))
+ASPECT_RATIOS = ((0.5, 1.0, 2.0),) * len(ANCHOR_SIZES)
+# test-time settings recorded in the config (seg3d reads them from there)
+RPN_TEST = dict(rpn_pre_nms_top_n_test=500, rpn_post_nms_top_n_test=300)
+RPN_TRAIN = dict(rpn_pre_nms_top_n_train=1000, rpn_post_nms_top_n_train=500)
+
+
+def build(spec: dict, norm_layer) -> MaskRCNN:
+    block = tvref.block_class(spec["block"])
+    body = tvref.NarrowResNet(block, spec["layers"], spec["stem"], spec["widths"], norm_layer)
+    out_channels = [w * block.expansion for w in spec["widths"]]
+    backbone = BackboneWithFPN(
+        body,
+        return_layers={"layer1": "0", "layer2": "1", "layer3": "2", "layer4": "3"},
+        in_channels_list=out_channels,
+        out_channels=spec["fpn"],
+        extra_blocks=LastLevelMaxPool(),
+    )
+    num_classes = len(spec["class_names"])
+    anchor_gen = AnchorGenerator(ANCHOR_SIZES, ASPECT_RATIOS)
+    model = MaskRCNN(
+        backbone,
+        num_classes=None,
+        min_size=spec["min_size"],
+        max_size=spec["max_size"],
+        image_mean=tvref.IMAGE_MEAN,
+        image_std=tvref.IMAGE_STD,
+        rpn_anchor_generator=anchor_gen,
+        rpn_head=RPNHead(spec["fpn"], anchor_gen.num_anchors_per_location()[0]),
+        box_roi_pool=MultiScaleRoIAlign(featmap_names=["0", "1", "2", "3"], output_size=7, sampling_ratio=2),
+        box_head=TwoMLPHead(spec["fpn"] * 7 * 7, spec["fc_dim"]),
+        box_predictor=FastRCNNPredictor(spec["fc_dim"], num_classes),
+        mask_roi_pool=MultiScaleRoIAlign(featmap_names=["0", "1", "2", "3"], output_size=14, sampling_ratio=2),
+        mask_head=MaskRCNNHeads(spec["fpn"], spec["mask_convs"], 1),
+        mask_predictor=MaskRCNNPredictor(spec["mask_convs"][-1], spec["mask_convs"][-1], num_classes),
+        box_batch_size_per_image=128,
+        rpn_batch_size_per_image=256,
+        **RPN_TEST,
+        **RPN_TRAIN,
+    )
+    return model
+
+
+def load_scene(d: Path):
+    """(image float [3,H,W] in 0..1, target dict) of one `seg3d synth` scene folder."""
+    color = np.asarray(Image.open(d / "color.png").convert("RGB"))
+    labels = np.asarray(Image.open(d / "labels.png")).astype(np.int64)
+    gt = json.loads((d / "ground_truth.json").read_text())
+    boxes, classes, masks = [], [], []
+    for o in gt["objects"]:
+        m = labels == o["id"]
+        if m.sum() < 4:
+            continue
+        ys, xs = np.nonzero(m)
+        boxes.append([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1])
+        classes.append(CLASS_NAMES.index(o["class"]))
+        masks.append(m)
+    return color, (np.asarray(boxes, np.float32), np.asarray(classes, np.int64), np.asarray(masks, np.uint8))
+
+
+def to_sample(color, tgt, flip: bool):
+    boxes, classes, masks = tgt
+    img = torch.from_numpy(color.copy()).permute(2, 0, 1).float() / 255.0
+    b = torch.from_numpy(boxes.copy())
+    m = torch.from_numpy(masks.copy())
+    if flip:
+        w = img.shape[-1]
+        img = img.flip(-1)
+        m = m.flip(-1)
+        b = torch.stack([w - b[:, 2], b[:, 1], w - b[:, 0], b[:, 3]], dim=1)
+    return img, {"boxes": b, "labels": torch.from_numpy(classes.copy()), "masks": m}
+
+
+def frozen_export(model: MaskRCNN) -> tuple[MaskRCNN, dict]:
+    """The trained weights in a FrozenBatchNorm2d model (inference arithmetic of BatchNorm2d.eval)."""
+    frozen = build(SPEC, FrozenBatchNorm2d)
+    sd = {k: v for k, v in model.state_dict().items() if not k.endswith("num_batches_tracked")}
+    frozen.load_state_dict(sd, strict=True)
+    frozen.eval()
+    cfg = tvref.model_config("tv_synth_r18n", SPEC, frozen)
+    return frozen, cfg
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", type=Path, required=True, help="folder of `seg3d synth` scenes")
+    ap.add_argument("--out", type=Path, required=True, help="output safetensors file")
+    ap.add_argument("--iters", type=int, default=2000)
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=2e-3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--log", type=Path, default=None, help="training log (default OUT with .log)")
+    args = ap.parse_args()
+
+    torch.use_deterministic_algorithms(True)
+    torch.set_num_threads(1)
+    torch.set_num_interop_threads(1)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+
+    log_path = args.log or args.out.with_suffix(".log")
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    logf = log_path.open("w")
+
+    def log(msg: str) -> None:
+        print(msg, flush=True)
+        logf.write(msg + "\n")
+        logf.flush()
+
+    scenes = sorted(p for p in args.data.iterdir() if (p / "ground_truth.json").exists())
+    synth = json.loads((args.data / "synth.json").read_text()) if (args.data / "synth.json").exists() else None
+    t0 = time.time()
+    data = [load_scene(p) for p in scenes]
+    data = [d for d in data if len(d[1][1]) > 0]
+    n_obj = sum(len(d[1][1]) for d in data)
+    log(f"torch {torch.__version__} torchvision {torchvision.__version__}, 1 thread, seed {args.seed}")
+    log(f"data {args.data}: {len(data)} scenes, {n_obj} objects, loaded in {time.time() - t0:.1f} s")
+    if synth is not None:
+        log(f"synth options: {json.dumps({k: v for k, v in synth.items() if k != 'scenes'}, sort_keys=True)}")
+    log(f"spec {json.dumps(SPEC)} anchors {[s[0] for s in ANCHOR_SIZES]}")
+    log(f"schedule: {args.iters} iterations, batch {args.batch}, AdamW lr {args.lr} wd 1e-4, "
+        "warmup 100, cosine to 0, horizontal flips p=0.5")
+
+    model = build(SPEC, nn.BatchNorm2d)
+    model.train()
+    n_params = sum(p.numel() for p in model.parameters())
+    log(f"parameters: {n_params}")
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=1e-4)
+
+    def lr_at(it: int) -> float:
+        if it < 100:
+            return args.lr * (0.1 + 0.9 * it / 100)
+        return args.lr * 0.5 * (1 + math.cos(math.pi * (it - 100) / max(1, args.iters - 100)))
+
+    order = np.array([], dtype=np.int64)
+    pos = 0
+    t0 = time.time()
+    run = {}
+    for it in range(args.iters):
+        if pos + args.batch > len(order):
+            order = rng.permutation(len(data))
+            pos = 0
+        idx = order[pos : pos + args.batch]
+        pos += args.batch
+        flips = rng.random(args.batch) < 0.5
+        batch = [to_sample(*data[i], bool(f)) for i, f in zip(idx, flips)]
+        for g in opt.param_groups:
+            g["lr"] = lr_at(it)
+        losses = model([b[0] for b in batch], [b[1] for b in batch])
+        loss = sum(losses.values())
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 10.0)
+        opt.step()
+        for k, v in losses.items():
+            run[k] = run.get(k, 0.0) + float(v.detach())
+        run["n"] = run.get("n", 0) + 1
+        if (it + 1) % 25 == 0 or it == 0:
+            n = run.pop("n")
+            parts = " ".join(f"{k.removeprefix('loss_')} {v / n:.4f}" for k, v in sorted(run.items()))
+            log(f"iter {it + 1:5d}  lr {lr_at(it):.2e}  loss {sum(run.values()) / n:.4f}  ({parts})  "
+                f"{time.time() - t0:7.1f} s")
+            run = {}
+
+    log(f"training time {time.time() - t0:.1f} s")
+    model.eval()
+    frozen, cfg = frozen_export(model)
+    sd = {k: v.detach().float().contiguous().clone() for k, v in frozen.state_dict().items()}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    save_file(sd, str(args.out), metadata={"seg3d_config": json.dumps(cfg, sort_keys=True)})
+    log(f"wrote {args.out} ({args.out.stat().st_size} bytes, {len(sd)} tensors)")
+    # quick sanity: the frozen model gives the same detections as the trained one in eval mode
+    with torch.no_grad():
+        img, _ = to_sample(*data[0], False)
+        a = model([img])[0]
+        b = frozen([img])[0]
+    log(f"scene 0: {len(a['scores'])} detections (BatchNorm2d eval), {len(b['scores'])} (FrozenBatchNorm2d)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
