@@ -5,6 +5,7 @@
 //! `seg3d` binary is its command line.
 
 pub mod backend;
+pub mod demo;
 pub mod error;
 pub mod eval;
 pub mod font;

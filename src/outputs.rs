@@ -45,7 +45,7 @@ pub struct CloudOptions {
 fn is_ours(name: &str) -> bool {
     let cloud = name.ends_with(".ply") || name.ends_with(".pcd");
     (cloud && (name.starts_with("object_") || name.starts_with("background.")))
-        || matches!(name, "report.json" | "detections.json" | "overlay.png" | "depth.png" | "view.png")
+        || matches!(name, "report.json" | "detections.json" | "demo.json" | "overlay.png" | "depth.png" | "view.png")
 }
 
 /// Makes the output folder. An existing folder is refused unless `force`; with `force` the
