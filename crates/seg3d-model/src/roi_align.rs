@@ -8,7 +8,7 @@
 
 use std::collections::BTreeMap;
 
-use burn::tensor::Tensor;
+use burn::tensor::{Device, Tensor};
 
 use crate::upload::{index_tensor, to_device};
 
@@ -118,16 +118,82 @@ pub fn roi_taps(roi: [f32; 4], h: usize, w: usize, p: &RoiAlignParams) -> RoiTap
 }
 
 /// Gathered floats per device call (taps x channels): bounds the temporary memory.
-const GATHER_BUDGET: usize = 1 << 24;
+const GATHER_BUDGET: usize = 1 << 20;
 
 /// RoIAlign of `rois` on one feature map `[1, C, H, W]`: returns `[R, C, P, P]` in `rois`
 /// order. `rois` must not be empty.
+///
+/// On the CPU backends (flex, ndarray), whose tensors live in host memory anyway, the taps are
+/// applied by a host kernel on a channel-last copy of the map: each tap is one contiguous
+/// multiply-add over the channels, instead of materialising `taps x channels` gathered values
+/// (five times the memory traffic). Every other device (wgpu) gathers and reduces on the device.
 pub fn roi_align(feature: &Tensor<4>, rois: &[[f32; 4]], params: &RoiAlignParams) -> Tensor<4> {
+    let device = feature.device();
+    #[allow(deprecated)] // ndarray is deprecated upstream but still one of our backends
+    let on_host = device == Device::flex() || device == Device::ndarray();
+    if on_host && let Ok(table) = feature.clone().permute([0, 2, 3, 1]).into_data().into_vec::<f32>() {
+        return roi_align_host(&table, feature.dims(), rois, params, &device);
+    }
+    roi_align_device(feature, rois, params)
+}
+
+/// [`roi_align`] on the host: `table` is the `[1, C, H, W]` map laid out channel-last
+/// (`[H * W, C]`, row-major); returns `[R, C, P, P]`.
+fn roi_align_host(
+    table: &[f32],
+    [_, c, h, w]: [usize; 4],
+    rois: &[[f32; 4]],
+    params: &RoiAlignParams,
+    device: &Device,
+) -> Tensor<4> {
+    let pp = params.output * params.output;
+    let per_roi = c * pp;
+    let mut out = vec![0f32; rois.len() * per_roi];
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).min(rois.len());
+    let rois_per_thread = rois.len().div_ceil(threads);
+    std::thread::scope(|scope| {
+        for (chunk_rois, chunk_out) in rois.chunks(rois_per_thread).zip(out.chunks_mut(rois_per_thread * per_roi)) {
+            scope.spawn(move || {
+                let mut acc = vec![0f32; c];
+                for (roi, dst) in chunk_rois.iter().zip(chunk_out.chunks_mut(per_roi)) {
+                    let taps = roi_taps(*roi, h, w, params);
+                    let k = taps.taps_per_bin;
+                    if k == 0 {
+                        continue; // an empty sampling grid pools to zero
+                    }
+                    for bin in 0..pp {
+                        acc.fill(0.0);
+                        for t in bin * k..(bin + 1) * k {
+                            let wv = taps.weight[t];
+                            if wv == 0.0 {
+                                continue; // samples outside the map, and zero bilinear weights
+                            }
+                            let at = taps.index[t] as usize * c;
+                            for (a, &v) in acc.iter_mut().zip(&table[at..at + c]) {
+                                *a += wv * v;
+                            }
+                        }
+                        for (ch, &a) in acc.iter().enumerate() {
+                            dst[ch * pp + bin] = a;
+                        }
+                    }
+                }
+            });
+        }
+    });
+    to_device(out, [rois.len(), c, params.output, params.output], device)
+}
+
+/// [`roi_align`] on the device: host taps, device gather and weighted sum.
+fn roi_align_device(feature: &Tensor<4>, rois: &[[f32; 4]], params: &RoiAlignParams) -> Tensor<4> {
     let [_, c, h, w] = feature.dims();
     let device = feature.device();
     let p = params.output;
     assert!(!rois.is_empty(), "roi_align needs at least one RoI");
-    let table = feature.clone().reshape([c, h * w]).transpose();
+    // Channel-last `[H * W, C]`, materialised once: the reshape after the permute makes the
+    // backends copy, so every gather below reads contiguous rows instead of re-laying-out the
+    // whole map per call.
+    let table = feature.clone().permute([0, 2, 3, 1]).reshape([h * w, c]);
     let taps: Vec<RoiTaps> = rois.iter().map(|r| roi_taps(*r, h, w, params)).collect();
     let mut groups: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
     for (i, t) in taps.iter().enumerate() {
@@ -172,4 +238,79 @@ pub fn restore_order(t: Tensor<4>, order: &[usize]) -> Tensor<4> {
     }
     let device = t.device();
     t.select(0, index_tensor(inverse, &device))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params(output: usize, sampling_ratio: usize, aligned: bool, spatial_scale: f32) -> RoiAlignParams {
+        RoiAlignParams { output, spatial_scale, sampling_ratio, aligned }
+    }
+
+    /// Bilinear interpolation is exact on a linear map, so each bin of a box well inside the
+    /// map pools to the map's value at the bin centre (aligned: pixel centres at integers).
+    #[test]
+    fn a_linear_map_pools_to_its_value_at_each_bin_centre() {
+        let (c, h, w) = (2usize, 20usize, 30usize);
+        let values: Vec<f32> = (0..c * h * w)
+            .map(|i| ((i / (h * w)) as f32 + 1.0) * ((i % w) as f32 + 3.0 * ((i / w) % h) as f32))
+            .collect();
+        let device = Device::flex();
+        let map = to_device(values, [1, c, h, w], &device);
+        let roi = [8.0f32, 6.0, 40.0, 30.0]; // image coordinates at scale 1/2: map box [4, 3, 20, 15]
+        for sampling in [0usize, 2] {
+            let p = params(4, sampling, true, 0.5);
+            let out = roi_align(&map, &[roi], &p).into_data().into_vec::<f32>().unwrap();
+            let (bin_w, bin_h) = ((20.0 - 4.0) / 4.0, (15.0 - 3.0) / 4.0);
+            for ch in 0..c {
+                for ph in 0..4 {
+                    for pw in 0..4 {
+                        // aligned: the map coordinate x of pixel column x is x - 0.5 offset away.
+                        let x = 4.0 - 0.5 + (pw as f32 + 0.5) * bin_w;
+                        let y = 3.0 - 0.5 + (ph as f32 + 0.5) * bin_h;
+                        let expected = (ch as f32 + 1.0) * (x + 3.0 * y);
+                        let got = out[(ch * 4 + ph) * 4 + pw];
+                        assert!(
+                            (got - expected).abs() < 1e-4,
+                            "sampling {sampling} c{ch} bin ({ph},{pw}): {got} vs {expected}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The host kernel (flex, ndarray) and the device gather (wgpu) are the same computation.
+    #[test]
+    fn host_kernel_and_device_gather_agree() {
+        let (c, h, w) = (3usize, 17usize, 23usize);
+        let mut state = 12345u32;
+        let values: Vec<f32> = (0..c * h * w)
+            .map(|_| {
+                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                (state >> 8) as f32 / (1u32 << 24) as f32 - 0.5
+            })
+            .collect();
+        let device = Device::flex();
+        let map = to_device(values.clone(), [1, c, h, w], &device);
+        // Inside, across the border, wholly outside, degenerate, and large (adaptive ratio).
+        let rois = [
+            [3.0f32, 4.0, 30.0, 25.0],
+            [-10.0, -6.0, 12.0, 9.0],
+            [60.0, 50.0, 80.0, 70.0],
+            [10.0, 10.0, 10.0, 10.0],
+            [0.0, 0.0, 46.0, 34.0],
+        ];
+        for (sampling, aligned) in [(0usize, true), (2, false), (0, false), (2, true)] {
+            let p = params(7, sampling, aligned, 0.5);
+            let table: Vec<f32> =
+                (0..h * w).flat_map(|i| (0..c).map(move |ch| (ch, i))).map(|(ch, i)| values[ch * h * w + i]).collect();
+            let host = roi_align_host(&table, [1, c, h, w], &rois, &p, &device).into_data().into_vec::<f32>().unwrap();
+            let dev = roi_align_device(&map, &rois, &p).into_data().into_vec::<f32>().unwrap();
+            assert_eq!(host.len(), dev.len());
+            let worst = host.iter().zip(&dev).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+            assert!(worst < 1e-6, "sampling {sampling} aligned {aligned}: worst difference {worst}");
+        }
+    }
 }
