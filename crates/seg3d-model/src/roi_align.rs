@@ -124,39 +124,68 @@ const GATHER_BUDGET: usize = 1 << 20;
 /// order. `rois` must not be empty.
 ///
 /// On the CPU backends (flex, ndarray), whose tensors live in host memory anyway, the taps are
-/// applied by a host kernel on a channel-last copy of the map: each tap is one contiguous
-/// multiply-add over the channels, instead of materialising `taps x channels` gathered values
-/// (five times the memory traffic). Every other device (wgpu) gathers and reduces on the device.
+/// applied by a host kernel on a channel-last copy of the part of the map the taps reach: each
+/// tap is one contiguous multiply-add over the channels, instead of materialising
+/// `taps x channels` gathered values (five times the memory traffic). Every other device (wgpu)
+/// gathers and reduces on the device.
 pub fn roi_align(feature: &Tensor<4>, rois: &[[f32; 4]], params: &RoiAlignParams) -> Tensor<4> {
     let device = feature.device();
     #[allow(deprecated)] // ndarray is deprecated upstream but still one of our backends
     let on_host = device == Device::flex() || device == Device::ndarray();
-    if on_host && let Ok(table) = feature.clone().permute([0, 2, 3, 1]).into_data().into_vec::<f32>() {
-        return roi_align_host(&table, feature.dims(), rois, params, &device);
+    if on_host {
+        return roi_align_host(feature, rois, params);
     }
     roi_align_device(feature, rois, params)
 }
 
-/// [`roi_align`] on the host: `table` is the `[1, C, H, W]` map laid out channel-last
-/// (`[H * W, C]`, row-major); returns `[R, C, P, P]`.
-fn roi_align_host(
-    table: &[f32],
-    [_, c, h, w]: [usize; 4],
-    rois: &[[f32; 4]],
-    params: &RoiAlignParams,
-    device: &Device,
-) -> Tensor<4> {
-    let pp = params.output * params.output;
+/// The rows `y0..y1` and columns `x0..x1` of a `w`-wide map that the taps with a non-zero
+/// weight read; `None` when there are none.
+fn tap_window(taps: &[RoiTaps], w: usize) -> Option<[usize; 4]> {
+    let mut win: Option<[usize; 4]> = None;
+    for t in taps {
+        for (&i, &wt) in t.index.iter().zip(&t.weight) {
+            if wt != 0.0 {
+                let (y, x) = (i as usize / w, i as usize % w);
+                let v = win.get_or_insert([y, y + 1, x, x + 1]);
+                *v = [v[0].min(y), v[1].max(y + 1), v[2].min(x), v[3].max(x + 1)];
+            }
+        }
+    }
+    win
+}
+
+/// [`roi_align`] on the host: copies the window of the map the taps reach, channel-last
+/// (`[rows * cols, C]`), then one multiply-add over the channels per tap, RoIs split across
+/// threads; returns `[R, C, P, P]`.
+fn roi_align_host(feature: &Tensor<4>, rois: &[[f32; 4]], params: &RoiAlignParams) -> Tensor<4> {
+    let [_, c, h, w] = feature.dims();
+    let device = feature.device();
+    let (p, pp) = (params.output, params.output * params.output);
     let per_roi = c * pp;
+    let mut taps: Vec<RoiTaps> = rois.iter().map(|r| roi_taps(*r, h, w, params)).collect();
+    let Some([y0, y1, x0, x1]) = tap_window(&taps, w) else {
+        return Tensor::zeros([rois.len(), c, p, p], &device);
+    };
+    let cols = x1 - x0;
+    for t in &mut taps {
+        for (i, &wt) in t.index.iter_mut().zip(&t.weight) {
+            let (y, x) = (*i as usize / w, *i as usize % w);
+            *i = if wt != 0.0 { ((y - y0) * cols + (x - x0)) as i64 } else { 0 };
+        }
+    }
+    let window = feature.clone().slice([0..1, 0..c, y0..y1, x0..x1]).permute([0, 2, 3, 1]);
+    let Ok(table) = crate::readback::floats(window) else {
+        return roi_align_device(feature, rois, params);
+    };
     let mut out = vec![0f32; rois.len() * per_roi];
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).min(rois.len());
     let rois_per_thread = rois.len().div_ceil(threads);
+    let table = &table;
     std::thread::scope(|scope| {
-        for (chunk_rois, chunk_out) in rois.chunks(rois_per_thread).zip(out.chunks_mut(rois_per_thread * per_roi)) {
+        for (chunk_taps, chunk_out) in taps.chunks(rois_per_thread).zip(out.chunks_mut(rois_per_thread * per_roi)) {
             scope.spawn(move || {
                 let mut acc = vec![0f32; c];
-                for (roi, dst) in chunk_rois.iter().zip(chunk_out.chunks_mut(per_roi)) {
-                    let taps = roi_taps(*roi, h, w, params);
+                for (taps, dst) in chunk_taps.iter().zip(chunk_out.chunks_mut(per_roi)) {
                     let k = taps.taps_per_bin;
                     if k == 0 {
                         continue; // an empty sampling grid pools to zero
@@ -181,7 +210,7 @@ fn roi_align_host(
             });
         }
     });
-    to_device(out, [rois.len(), c, params.output, params.output], device)
+    to_device(out, [rois.len(), c, p, p], &device)
 }
 
 /// [`roi_align`] on the device: host taps, device gather and weighted sum.
@@ -243,6 +272,7 @@ pub fn restore_order(t: Tensor<4>, order: &[usize]) -> Tensor<4> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::readback::floats;
 
     fn params(output: usize, sampling_ratio: usize, aligned: bool, spatial_scale: f32) -> RoiAlignParams {
         RoiAlignParams { output, spatial_scale, sampling_ratio, aligned }
@@ -261,7 +291,7 @@ mod tests {
         let roi = [8.0f32, 6.0, 40.0, 30.0]; // image coordinates at scale 1/2: map box [4, 3, 20, 15]
         for sampling in [0usize, 2] {
             let p = params(4, sampling, true, 0.5);
-            let out = roi_align(&map, &[roi], &p).into_data().into_vec::<f32>().unwrap();
+            let out = floats(roi_align(&map, &[roi], &p)).unwrap();
             let (bin_w, bin_h) = ((20.0 - 4.0) / 4.0, (15.0 - 3.0) / 4.0);
             for ch in 0..c {
                 for ph in 0..4 {
@@ -304,10 +334,8 @@ mod tests {
         ];
         for (sampling, aligned) in [(0usize, true), (2, false), (0, false), (2, true)] {
             let p = params(7, sampling, aligned, 0.5);
-            let table: Vec<f32> =
-                (0..h * w).flat_map(|i| (0..c).map(move |ch| (ch, i))).map(|(ch, i)| values[ch * h * w + i]).collect();
-            let host = roi_align_host(&table, [1, c, h, w], &rois, &p, &device).into_data().into_vec::<f32>().unwrap();
-            let dev = roi_align_device(&map, &rois, &p).into_data().into_vec::<f32>().unwrap();
+            let host = floats(roi_align_host(&map, &rois, &p)).unwrap();
+            let dev = floats(roi_align_device(&map, &rois, &p)).unwrap();
             assert_eq!(host.len(), dev.len());
             let worst = host.iter().zip(&dev).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
             assert!(worst < 1e-6, "sampling {sampling} aligned {aligned}: worst difference {worst}");
