@@ -25,6 +25,7 @@ pub mod conv;
 pub mod detection;
 pub mod error;
 pub mod fast_rcnn;
+pub mod host_sampling;
 pub mod linear;
 pub mod mask_head;
 pub mod mask_rcnn;

@@ -25,6 +25,7 @@ use burn::tensor::{Device, Int, Tensor};
 use crate::config::{ModelConfig, PointRendConfig};
 use crate::conv::{Conv2dLayer, ConvSource, ConvSpec};
 use crate::error::{ModelError, Result};
+use crate::host_sampling::{Taps, apply_taps, on_host};
 use crate::linear::LinearLayer;
 use crate::mask_head::mask_classes;
 use crate::readback;
@@ -200,14 +201,82 @@ impl PointRendMaskHead {
         sampled.reshape([c, d, p]).swap_dims(0, 1)
     }
 
+    /// [`Self::fine_features`] on the host (CPU backends), as rows `[D * P, C]`: `boxes` and
+    /// box-normalised `coords` (`D * P` x-y pairs) are host values. The sample positions are
+    /// computed with the same f32 operations as the device path and `grid_sample`
+    /// (align_corners false, zero padding, each out-of-map tap zero). `None` when the map
+    /// cannot be read on the host.
+    fn fine_feature_rows_host(
+        &self,
+        p2: &Tensor<4>,
+        boxes: &[[f32; 4]],
+        coords: &[f32],
+        padded: [usize; 2],
+    ) -> Option<Tensor<2>> {
+        let [_, c, h, w] = p2.dims();
+        let [ph, pw] = padded;
+        let per_box = coords.len() / 2 / boxes.len().max(1);
+        let mut taps = Taps::new();
+        for (b, bx) in boxes.iter().enumerate() {
+            for pt in coords[b * per_box * 2..(b + 1) * per_box * 2].chunks_exact(2) {
+                let ix = (pt[0] * (bx[2] - bx[0]) + bx[0]) / pw as f32;
+                let iy = (pt[1] * (bx[3] - bx[1]) + bx[1]) / ph as f32;
+                let (gx, gy) = (ix * 2.0 - 1.0, iy * 2.0 - 1.0);
+                let x = ((gx + 1.0) * w as f32 - 1.0) / 2.0;
+                let y = ((gy + 1.0) * h as f32 - 1.0) / 2.0;
+                let (x0, y0) = (x.floor(), y.floor());
+                let (lx, ly) = (x - x0, y - y0);
+                for (yy, wy) in [(y0, 1.0 - ly), (y0 + 1.0, ly)] {
+                    for (xx, wx) in [(x0, 1.0 - lx), (x0 + 1.0, lx)] {
+                        let inside = yy >= 0.0 && yy < h as f32 && xx >= 0.0 && xx < w as f32;
+                        taps.index.push(if inside { yy as usize * w + xx as usize } else { 0 });
+                        taps.weight.push(if inside { wy * wx } else { 0.0 });
+                    }
+                }
+                taps.close_output();
+            }
+        }
+        let rows = apply_taps(p2, &taps)?;
+        Some(to_device(rows, [boxes.len() * per_box, c], &p2.device()))
+    }
+
+    /// Fine-grained features at `coords` as rows `[D * P, C]`: on the host for the CPU
+    /// backends, else sampled on the device.
+    fn fine_feature_rows(
+        &self,
+        p2: &Tensor<4>,
+        boxes: &[[f32; 4]],
+        boxes_t: &Tensor<2>,
+        coords: &[f32],
+        padded: [usize; 2],
+    ) -> Tensor<2> {
+        let d = boxes.len();
+        let p = coords.len() / 2 / d.max(1);
+        if on_host(&p2.device())
+            && let Some(rows) = self.fine_feature_rows_host(p2, boxes, coords, padded)
+        {
+            return rows;
+        }
+        let coords_t = to_device(coords.to_vec(), [d, p, 2], &p2.device());
+        let fine = self.fine_features(p2, boxes_t, coords_t, padded);
+        let c = fine.dims()[1];
+        fine.swap_dims(1, 2).reshape([d * p, c])
+    }
+
     /// Coarse logits `[D, K, side, side]` of the detection boxes.
-    pub fn coarse_logits(&self, p2: &Tensor<4>, boxes: &Tensor<2>, padded: [usize; 2]) -> (Tensor<4>, Tensor<4>) {
-        let d = boxes.dims()[0];
+    pub fn coarse_logits(
+        &self,
+        p2: &Tensor<4>,
+        boxes: &[[f32; 4]],
+        boxes_t: &Tensor<2>,
+        padded: [usize; 2],
+    ) -> (Tensor<4>, Tensor<4>) {
+        let d = boxes.len();
         let g = self.coarse_grid;
-        let device = p2.device();
-        let grid = to_device(regular_grid(g), [1, g * g, 2], &device).expand([d, g * g, 2]);
+        let grid: Vec<f32> = regular_grid(g).repeat(d);
         let c = p2.dims()[1];
-        let features = self.fine_features(p2, boxes, grid, padded).reshape([d, c, g, g]);
+        let features =
+            self.fine_feature_rows(p2, boxes, boxes_t, &grid, padded).reshape([d, g, g, c]).permute([0, 3, 1, 2]);
         let mut x = features.clone();
         if let Some(rc) = &self.reduce_channel {
             x = relu(rc.forward(x));
@@ -221,16 +290,12 @@ impl PointRendMaskHead {
         (features, self.prediction.forward(x).reshape([d, self.classes, s, s]))
     }
 
-    /// Point head on `fine [D, C, P]` and `coarse [D, K, P]`: `[D, K, P]`.
-    fn point_head(&self, fine: Tensor<3>, coarse: Tensor<3>) -> Tensor<3> {
-        let [d, _, p] = fine.dims();
+    /// Point head on fine-feature rows `[D * P, C]` and `coarse [D, K, P]`: `[D, K, P]`.
+    fn point_head(&self, fine_rows: Tensor<2>, coarse: Tensor<3>) -> Tensor<3> {
+        let [d, _, p] = coarse.dims();
         let k = self.classes;
-        let to_rows = |t: Tensor<3>| -> Tensor<2> {
-            let ch = t.dims()[1];
-            t.swap_dims(1, 2).reshape([d * p, ch])
-        };
-        let coarse_rows = to_rows(coarse);
-        let mut x = Tensor::cat(vec![to_rows(fine), coarse_rows.clone()], 1);
+        let coarse_rows = coarse.swap_dims(1, 2).reshape([d * p, k]);
+        let mut x = Tensor::cat(vec![fine_rows, coarse_rows.clone()], 1);
         for fc in &self.point_fcs {
             x = relu(fc.forward(x));
             if self.coarse_pred_each_layer {
@@ -241,16 +306,19 @@ impl PointRendMaskHead {
     }
 
     /// Point logits at box-normalised `coords [D, P, 2]`.
+    #[allow(clippy::too_many_arguments)]
     fn point_logits(
         &self,
         p2: &Tensor<4>,
-        boxes: &Tensor<2>,
+        boxes: &[[f32; 4]],
+        boxes_t: &Tensor<2>,
         coarse: &Tensor<4>,
+        coords_host: &[f32],
         coords: Tensor<3>,
         padded: [usize; 2],
     ) -> Tensor<3> {
         let [d, p, _] = coords.dims();
-        let fine = self.fine_features(p2, boxes, coords.clone(), padded);
+        let fine = self.fine_feature_rows(p2, boxes, boxes_t, coords_host, padded);
         let coarse_at = point_sample(coarse.clone(), coords.reshape([d, p, 1, 2])).reshape([d, self.classes, p]);
         self.point_head(fine, coarse_at)
     }
@@ -271,7 +339,7 @@ impl PointRendMaskHead {
         let device = p2.device();
         let d = boxes.len();
         let box_t = to_device(boxes.iter().flatten().copied().collect(), [d, 4], &device);
-        let (coarse_features, coarse) = self.coarse_logits(p2, &box_t, padded);
+        let (coarse_features, coarse) = self.coarse_logits(p2, boxes, &box_t, padded);
         let label_rows: Vec<i64> = labels.iter().enumerate().map(|(i, &l)| (i * self.classes + l) as i64).collect();
         let label_rows = index_tensor(label_rows, &device);
         let own_class = |t: Tensor<3>| -> Tensor<3> {
@@ -282,8 +350,9 @@ impl PointRendMaskHead {
         let mut steps_trace = Vec::new();
 
         // Step 0: the regular grid.
-        let coords = to_device(regular_grid(init), [1, init * init, 2], &device).expand([d, init * init, 2]);
-        let point_logits = self.point_logits(p2, &box_t, &coarse, coords.clone(), padded);
+        let grid = regular_grid(init).repeat(d);
+        let coords = to_device(grid.clone(), [d, init * init, 2], &device);
+        let point_logits = self.point_logits(p2, boxes, &box_t, &coarse, &grid, coords.clone(), padded);
         let mut logits = own_class(point_logits.clone()).reshape([d, 1, init, init]);
         if trace {
             let idx: Vec<i64> = (0..(init * init) as i64).collect();
@@ -312,12 +381,18 @@ impl PointRendMaskHead {
                 .chunks_exact(side * side)
                 .flat_map(|row| top_k_descending(row, n).into_iter().map(|i| i as i64))
                 .collect();
-            let idx: Tensor<2, Int> = index_tensor(chosen, &device).reshape([d, n]);
+            // Cell centres of the chosen cells, as detectron2 computes them (in f32).
             let step = 1.0 / side as f32;
-            let xs = idx.clone().remainder_scalar(side as i64).float().mul_scalar(step).add_scalar(step / 2.0);
-            let ys = idx.clone().div_scalar(side as i64).float().mul_scalar(step).add_scalar(step / 2.0);
-            let coords: Tensor<3> = Tensor::stack(vec![xs, ys], 2);
-            let point_logits = self.point_logits(p2, &box_t, &coarse, coords.clone(), padded);
+            let coords_host: Vec<f32> = chosen
+                .iter()
+                .flat_map(|&i| {
+                    let (row, col) = (i / side as i64, i % side as i64);
+                    [col as f32 * step + step / 2.0, row as f32 * step + step / 2.0]
+                })
+                .collect();
+            let idx: Tensor<2, Int> = index_tensor(chosen, &device).reshape([d, n]);
+            let coords = to_device(coords_host.clone(), [d, n, 2], &device);
+            let point_logits = self.point_logits(p2, boxes, &box_t, &coarse, &coords_host, coords.clone(), padded);
             let own = own_class(point_logits.clone());
             logits = logits
                 .reshape([d, 1, side * side])

@@ -8,8 +8,9 @@
 
 use std::collections::BTreeMap;
 
-use burn::tensor::{Device, Tensor};
+use burn::tensor::Tensor;
 
+use crate::host_sampling::{Taps, apply_taps, on_host};
 use crate::upload::{index_tensor, to_device};
 
 /// Parameters of one RoIAlign.
@@ -123,94 +124,35 @@ const GATHER_BUDGET: usize = 1 << 20;
 /// RoIAlign of `rois` on one feature map `[1, C, H, W]`: returns `[R, C, P, P]` in `rois`
 /// order. `rois` must not be empty.
 ///
-/// On the CPU backends (flex, ndarray), whose tensors live in host memory anyway, the taps are
-/// applied by a host kernel on a channel-last copy of the part of the map the taps reach: each
-/// tap is one contiguous multiply-add over the channels, instead of materialising
-/// `taps x channels` gathered values (five times the memory traffic). Every other device (wgpu)
-/// gathers and reduces on the device.
+/// On the CPU backends (flex, ndarray) the taps are applied by the host kernel of
+/// [`crate::host_sampling`]; every other device (wgpu) gathers and reduces on the device.
 pub fn roi_align(feature: &Tensor<4>, rois: &[[f32; 4]], params: &RoiAlignParams) -> Tensor<4> {
-    let device = feature.device();
-    #[allow(deprecated)] // ndarray is deprecated upstream but still one of our backends
-    let on_host = device == Device::flex() || device == Device::ndarray();
-    if on_host {
-        return roi_align_host(feature, rois, params);
+    if on_host(&feature.device())
+        && let Some(out) = roi_align_host(feature, rois, params)
+    {
+        return out;
     }
     roi_align_device(feature, rois, params)
 }
 
-/// The rows `y0..y1` and columns `x0..x1` of a `w`-wide map that the taps with a non-zero
-/// weight read; `None` when there are none.
-fn tap_window(taps: &[RoiTaps], w: usize) -> Option<[usize; 4]> {
-    let mut win: Option<[usize; 4]> = None;
-    for t in taps {
-        for (&i, &wt) in t.index.iter().zip(&t.weight) {
-            if wt != 0.0 {
-                let (y, x) = (i as usize / w, i as usize % w);
-                let v = win.get_or_insert([y, y + 1, x, x + 1]);
-                *v = [v[0].min(y), v[1].max(y + 1), v[2].min(x), v[3].max(x + 1)];
-            }
-        }
-    }
-    win
-}
-
-/// [`roi_align`] on the host: copies the window of the map the taps reach, channel-last
-/// (`[rows * cols, C]`), then one multiply-add over the channels per tap, RoIs split across
-/// threads; returns `[R, C, P, P]`.
-fn roi_align_host(feature: &Tensor<4>, rois: &[[f32; 4]], params: &RoiAlignParams) -> Tensor<4> {
+/// [`roi_align`] on the host: one output row of channels per bin, then `[R, C, P, P]`.
+fn roi_align_host(feature: &Tensor<4>, rois: &[[f32; 4]], params: &RoiAlignParams) -> Option<Tensor<4>> {
     let [_, c, h, w] = feature.dims();
-    let device = feature.device();
-    let (p, pp) = (params.output, params.output * params.output);
-    let per_roi = c * pp;
-    let mut taps: Vec<RoiTaps> = rois.iter().map(|r| roi_taps(*r, h, w, params)).collect();
-    let Some([y0, y1, x0, x1]) = tap_window(&taps, w) else {
-        return Tensor::zeros([rois.len(), c, p, p], &device);
-    };
-    let cols = x1 - x0;
-    for t in &mut taps {
-        for (i, &wt) in t.index.iter_mut().zip(&t.weight) {
-            let (y, x) = (*i as usize / w, *i as usize % w);
-            *i = if wt != 0.0 { ((y - y0) * cols + (x - x0)) as i64 } else { 0 };
+    let p = params.output;
+    let mut taps = Taps::new();
+    for roi in rois {
+        let t = roi_taps(*roi, h, w, params);
+        let k = t.taps_per_bin;
+        for bin in 0..p * p {
+            for j in bin * k..(bin + 1) * k {
+                taps.index.push(t.index[j] as usize);
+                taps.weight.push(t.weight[j]);
+            }
+            taps.close_output();
         }
     }
-    let window = feature.clone().slice([0..1, 0..c, y0..y1, x0..x1]).permute([0, 2, 3, 1]);
-    let Ok(table) = crate::readback::floats(window) else {
-        return roi_align_device(feature, rois, params);
-    };
-    let mut out = vec![0f32; rois.len() * per_roi];
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).min(rois.len());
-    let rois_per_thread = rois.len().div_ceil(threads);
-    let table = &table;
-    std::thread::scope(|scope| {
-        for (chunk_taps, chunk_out) in taps.chunks(rois_per_thread).zip(out.chunks_mut(rois_per_thread * per_roi)) {
-            scope.spawn(move || {
-                let mut acc = vec![0f32; c];
-                for (taps, dst) in chunk_taps.iter().zip(chunk_out.chunks_mut(per_roi)) {
-                    let k = taps.taps_per_bin;
-                    if k == 0 {
-                        continue; // an empty sampling grid pools to zero
-                    }
-                    for bin in 0..pp {
-                        acc.fill(0.0);
-                        for t in bin * k..(bin + 1) * k {
-                            let wv = taps.weight[t];
-                            if wv == 0.0 {
-                                continue; // samples outside the map, and zero bilinear weights
-                            }
-                            let at = taps.index[t] as usize * c;
-                            for (a, &v) in acc.iter_mut().zip(&table[at..at + c]) {
-                                *a += wv * v;
-                            }
-                        }
-                        for (ch, &a) in acc.iter().enumerate() {
-                            dst[ch * pp + bin] = a;
-                        }
-                    }
-                }
-            });
-        }
-    });
-    to_device(out, [rois.len(), c, p, p], &device)
+    let rows = apply_taps(feature, &taps)?;
+    Some(to_device(rows, [rois.len(), p, p, c], &feature.device()).permute([0, 3, 1, 2]))
 }
 
 /// [`roi_align`] on the device: host taps, device gather and weighted sum.
@@ -273,6 +215,7 @@ pub fn restore_order(t: Tensor<4>, order: &[usize]) -> Tensor<4> {
 mod tests {
     use super::*;
     use crate::readback::floats;
+    use burn::tensor::Device;
 
     fn params(output: usize, sampling_ratio: usize, aligned: bool, spatial_scale: f32) -> RoiAlignParams {
         RoiAlignParams { output, spatial_scale, sampling_ratio, aligned }
@@ -334,7 +277,7 @@ mod tests {
         ];
         for (sampling, aligned) in [(0usize, true), (2, false), (0, false), (2, true)] {
             let p = params(7, sampling, aligned, 0.5);
-            let host = floats(roi_align_host(&map, &rois, &p)).unwrap();
+            let host = floats(roi_align_host(&map, &rois, &p).unwrap()).unwrap();
             let dev = floats(roi_align_device(&map, &rois, &p)).unwrap();
             assert_eq!(host.len(), dev.len());
             let worst = host.iter().zip(&dev).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);

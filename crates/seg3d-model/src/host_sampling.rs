@@ -1,0 +1,96 @@
+//! Weighted taps of a feature map applied on the host, for the CPU backends (flex, ndarray),
+//! whose tensors live in host memory anyway: RoIAlign bins and PointRend's point samples are
+//! both sums of a few bilinear taps per output. The part of the map the taps reach is copied
+//! once, channel-last, so each tap is one contiguous multiply-add over the channels; the
+//! device alternative gathers `taps x channels` values first, several times the memory traffic
+//! (the GPU path keeps that gather, see `roi_align` and `point_rend`).
+
+use burn::tensor::{Device, Tensor};
+
+use crate::readback;
+
+/// Whether `device` is one of the CPU backends, for which the host kernels are used.
+pub fn on_host(device: &Device) -> bool {
+    #[allow(deprecated)] // ndarray is deprecated upstream but still one of our backends
+    let ndarray = Device::ndarray();
+    *device == Device::flex() || *device == ndarray
+}
+
+/// Taps of `outputs` outputs: output `o` is `sum(weight[t] * map[index[t]])` over
+/// `t in offsets[o]..offsets[o + 1]`, with `index = y * width + x` on the full map.
+#[derive(Debug, Clone, Default)]
+pub struct Taps {
+    /// Flat map positions.
+    pub index: Vec<usize>,
+    /// Weights (zero weights are skipped, wherever they point).
+    pub weight: Vec<f32>,
+    /// Output boundaries into `index` / `weight`, `outputs + 1` entries starting at 0.
+    pub offsets: Vec<usize>,
+}
+
+impl Taps {
+    /// No outputs yet.
+    pub fn new() -> Self {
+        Taps { index: Vec::new(), weight: Vec::new(), offsets: vec![0] }
+    }
+
+    /// Ends the current output.
+    pub fn close_output(&mut self) {
+        self.offsets.push(self.index.len());
+    }
+
+    /// Number of outputs.
+    pub fn outputs(&self) -> usize {
+        self.offsets.len() - 1
+    }
+}
+
+/// The rows `y0..y1` and columns `x0..x1` read by the non-zero taps of a `w`-wide map.
+fn window(taps: &Taps, w: usize) -> Option<[usize; 4]> {
+    let mut win: Option<[usize; 4]> = None;
+    for (&i, &wt) in taps.index.iter().zip(&taps.weight) {
+        if wt != 0.0 {
+            let (y, x) = (i / w, i % w);
+            let v = win.get_or_insert([y, y + 1, x, x + 1]);
+            *v = [v[0].min(y), v[1].max(y + 1), v[2].min(x), v[3].max(x + 1)];
+        }
+    }
+    win
+}
+
+/// Applies `taps` to `feature [1, C, H, W]`: returns `outputs x C` values, row-major (one row
+/// of channels per output), or `None` when the map cannot be read on the host.
+pub fn apply_taps(feature: &Tensor<4>, taps: &Taps) -> Option<Vec<f32>> {
+    let [_, c, _, w] = feature.dims();
+    let n = taps.outputs();
+    let mut out = vec![0f32; n * c];
+    let Some([y0, y1, x0, x1]) = window(taps, w) else {
+        return Some(out); // every tap is zero
+    };
+    let cols = x1 - x0;
+    let table = readback::floats(feature.clone().slice([0..1, 0..c, y0..y1, x0..x1]).permute([0, 2, 3, 1])).ok()?;
+    let threads = std::thread::available_parallelism().map(|t| t.get()).unwrap_or(1).clamp(1, n.max(1));
+    let per_thread = n.div_ceil(threads).max(1);
+    let table = &table;
+    std::thread::scope(|scope| {
+        for (chunk, rows) in out.chunks_mut(per_thread * c).enumerate() {
+            scope.spawn(move || {
+                for (j, row) in rows.chunks_mut(c).enumerate() {
+                    let o = chunk * per_thread + j;
+                    for t in taps.offsets[o]..taps.offsets[o + 1] {
+                        let wv = taps.weight[t];
+                        if wv == 0.0 {
+                            continue;
+                        }
+                        let i = taps.index[t];
+                        let at = ((i / w - y0) * cols + (i % w - x0)) * c;
+                        for (a, &v) in row.iter_mut().zip(&table[at..at + c]) {
+                            *a += wv * v;
+                        }
+                    }
+                }
+            });
+        }
+    });
+    Some(out)
+}
