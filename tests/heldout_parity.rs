@@ -1,0 +1,82 @@
+//! The shipped model (models/tv_synth_r18n.safetensors, trained by training/train_maskrcnn.py)
+//! run by seg3d gives PyTorch's detections on a held-out scene: the scene `seg3d demo` runs by
+//! default (seed 7, scene 6, 320x240, 1-3 m, noise; the training scenes are seed 1000),
+//! regenerated here with seg3d-synth. The reference (tests/fixtures/tv_synth_r18n_heldout.safetensors)
+//! is torchvision 0.29.2's output for the same weights and image, written by
+//! training/heldout_fixture.py.
+//!
+//! Tolerances are those of the other parity tests (tests/torchvision_parity.rs): the same number
+//! of detections, each reference detection matched by one of ours with the same label, box IoU
+//! >= 0.999 and score within 1e-4; every binary mask at IoU >= 0.99.
+
+mod common;
+
+use common::parity::{mask_iou, match_detections};
+use common::{Fixture, box_iou, device, unpack_bits};
+use seg3d_model::fast_rcnn::RawDetection;
+use seg3d_model::{MaskRcnn, RgbImage};
+
+/// The demo's default scene, as `seg3d demo` generates it.
+fn heldout_scene() -> (usize, usize, Vec<u8>) {
+    let opts = seg3d::synth::SynthOptions {
+        out: std::path::PathBuf::new(),
+        seed: 7,
+        count: 1,
+        first: 6,
+        size: (320, 240),
+        focal: None,
+        objects: (1, 8),
+        distance: (1.0, 3.0),
+        classes: None,
+        noise: true,
+        force: false,
+    };
+    let frame = seg3d_synth::synthesize(&opts.config().unwrap(), 7, 6).unwrap();
+    (320, 240, frame.color)
+}
+
+#[test]
+fn shipped_model_matches_pytorch_on_a_heldout_scene() {
+    let fx = Fixture::open("tv_synth_r18n_heldout.safetensors");
+    let (w, h, pixels) = heldout_scene();
+    // The scene is the one PyTorch saw.
+    assert_eq!(fx.usizes("input.size"), vec![h, w]);
+    let sum: f64 = pixels.iter().map(|&p| p as f64).sum();
+    assert_eq!(sum, fx.get("input.byte_sum").values[0], "regenerated scene differs from the fixture's");
+    for (i, v) in fx.usizes("input.sample_idx").iter().zip(fx.usizes("input.sample")) {
+        assert_eq!(pixels[*i] as usize, v, "pixel byte {i} differs from the fixture's");
+    }
+
+    let weights = common::repo_root().join("models").join("tv_synth_r18n.safetensors");
+    let model = MaskRcnn::load(&weights, &device("flex")).expect("the shipped model loads");
+    let dets = model.detect(RgbImage::new(w, h, &pixels).unwrap()).unwrap();
+    let raw: Vec<RawDetection> =
+        dets.iter().map(|d| RawDetection { bbox: d.bbox, score: d.score, label: d.label }).collect();
+    let ref_boxes = fx.boxes("det.boxes");
+    let ref_scores = fx.f32s("det.scores");
+    let ref_labels = fx.usizes("det.labels");
+    assert!(!ref_boxes.is_empty(), "the reference has no detection: the shipped model finds nothing");
+    let (iou, ds) = match_detections(&raw, &ref_boxes, &ref_scores, &ref_labels, w.max(h) as f32, 1e-4);
+
+    let bits = fx.get("det.masks_bits");
+    let row = bits.shape[1];
+    let areas = fx.usizes("det.mask_area");
+    let mut worst_mask_iou = 1.0f64;
+    for i in 0..ref_boxes.len() {
+        let j = (0..dets.len())
+            .filter(|&j| dets[j].label == ref_labels[i])
+            .max_by(|&a, &b| box_iou(dets[a].bbox, ref_boxes[i]).total_cmp(&box_iou(dets[b].bbox, ref_boxes[i])))
+            .unwrap();
+        let reference = unpack_bits(&bits.values[i * row..(i + 1) * row], w * h);
+        assert_eq!(reference.iter().filter(|&&b| b).count(), areas[i]);
+        let ours = dets[j].mask.binary();
+        let miou = mask_iou(&ours, &reference);
+        worst_mask_iou = worst_mask_iou.min(miou);
+        assert!(miou >= 0.99, "mask {i} ({}): IoU {miou} < 0.99", dets[j].class_name);
+    }
+    eprintln!(
+        "tv_synth_r18n on the held-out scene: {} detections, worst box IoU {iou:.6}, worst score diff {ds:.2e}, \
+         worst mask IoU {worst_mask_iou:.5}",
+        dets.len()
+    );
+}

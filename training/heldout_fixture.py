@@ -1,0 +1,112 @@
+#!/usr/bin/env python3
+"""PyTorch's detections of the shipped model on a held-out scene: tests/fixtures/tv_synth_r18n_heldout.safetensors.
+
+Run from the repository root with the reference venv, on the scene `seg3d demo` runs by
+default (seed 7, scene 6; the training scenes are seed 1000):
+
+    ./target/debug/seg3d synth --out /tmp/heldout --seed 7 --first 6 --count 1 \
+        --size 320x240 --distance 1 3 --noise
+    /root/venvs/seg3d-ref/bin/python training/heldout_fixture.py --scene /tmp/heldout/scene_0006
+
+The model is torchvision's MaskRCNN built as training/train_maskrcnn.py builds it (with
+FrozenBatchNorm2d) and loaded from models/tv_synth_r18n.safetensors; it runs at the config's
+own thresholds (score 0.05, 100 detections). The fixture holds every detection (``det.boxes``
+[D, 4] original-image pixels, ``det.scores``, ``det.labels``, ``det.mask_area``) and every
+binary mask (``det.masks_bits``: numpy ``packbits`` rows of the H*W pasted mask > 0.5), and the
+colour image's byte sum and a sample of its pixels (``input.*``, so the test can check that
+the scene it regenerates with seg3d-synth is the one PyTorch saw). Tests: tests/heldout_parity.rs.
+It also prints the decision margins (scores nearest the 0.05 threshold, the largest IoU
+among kept same-class boxes against NMS's 0.5) for the README.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+import torchvision
+from safetensors import safe_open
+from safetensors.numpy import save_file
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "training"))
+sys.path.insert(0, str(REPO / "tests" / "reference"))
+import torchvision_reference as tvref  # noqa: E402
+import train_maskrcnn as tm  # noqa: E402
+from torchvision.ops import FrozenBatchNorm2d, box_iou  # noqa: E402
+
+
+def load_model(path: Path):
+    model = tm.build(tm.SPEC, FrozenBatchNorm2d)
+    sd = {}
+    with safe_open(str(path), framework="pt") as f:
+        cfg = json.loads(f.metadata()["seg3d_config"])
+        for k in f.keys():
+            sd[k] = f.get_tensor(k)
+    model.load_state_dict(sd, strict=True)
+    model.eval()
+    assert cfg == tvref.model_config("tv_synth_r18n", tm.SPEC, model), "config and model disagree"
+    return model, cfg
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scene", type=Path, required=True)
+    ap.add_argument("--weights", type=Path, default=REPO / "models" / "tv_synth_r18n.safetensors")
+    ap.add_argument("--out", type=Path, default=REPO / "tests" / "fixtures" / "tv_synth_r18n_heldout.safetensors")
+    args = ap.parse_args()
+    tvref.set_determinism()
+    model, cfg = load_model(args.weights)
+    image = tvref.load_image(args.scene / "color.png")
+    with torch.no_grad():
+        out = model([image])[0]
+    masks = out["masks"][:, 0] > 0.5
+    D, H, W = masks.shape
+    pixels = (image * 255).round().to(torch.uint8).permute(1, 2, 0).reshape(-1).numpy()
+    idx = np.sort(np.random.default_rng(0).choice(pixels.size, 2048, replace=False)).astype(np.int64)
+    d = {
+        "det.boxes": out["boxes"].numpy().astype(np.float32).reshape(D, 4),
+        "det.scores": out["scores"].numpy().astype(np.float32),
+        "det.labels": out["labels"].numpy().astype(np.int64),
+        "det.mask_area": masks.reshape(D, -1).sum(1).numpy().astype(np.int64),
+        "det.masks_bits": np.packbits(masks.reshape(D, H * W).numpy().astype(np.uint8), axis=1).reshape(D, -1)
+        if D
+        else np.zeros((0, (H * W + 7) // 8), np.uint8),
+        "input.size": np.asarray([H, W], np.int64),
+        "input.byte_sum": np.asarray([pixels.astype(np.float64).sum()], np.float64),
+        "input.sample_idx": idx,
+        "input.sample": pixels[idx].astype(np.int64),
+    }
+    gt = json.loads((args.scene / "ground_truth.json").read_text())
+    meta = {
+        "model": "tv_synth_r18n",
+        "scene": {"seed": gt["seed"], "index": gt["index"], "size": [W, H], "distance": [1, 3], "noise": True},
+        "torch": torch.__version__,
+        "torchvision": torchvision.__version__,
+    }
+    save_file({k: np.ascontiguousarray(v) for k, v in d.items()}, str(args.out), metadata={"seg3d_fixture": json.dumps(meta, sort_keys=True)})
+    names = cfg["class_names"]
+    print(f"{D} detections on {args.scene} (seed {gt['seed']}, index {gt['index']}):")
+    for i in range(D):
+        b = out["boxes"][i].tolist()
+        print(f"  {i:2d} {names[int(out['labels'][i])]:<7} {float(out['scores'][i]):.4f}  "
+              f"[{b[0]:.1f}, {b[1]:.1f}, {b[2]:.1f}, {b[3]:.1f}]  mask {int(d['det.mask_area'][i])} px")
+    s = out["scores"]
+    print(f"smallest |score - {cfg['box_head']['score_thresh']}|: {float((s - cfg['box_head']['score_thresh']).abs().min()) if D else float('nan'):.4g}")
+    worst = 0.0
+    for c in out["labels"].unique():
+        bx = out["boxes"][out["labels"] == c]
+        if len(bx) > 1:
+            iou = box_iou(bx, bx).fill_diagonal_(0)
+            worst = max(worst, float(iou.max()))
+    print(f"largest IoU between kept same-class boxes (NMS threshold {cfg['box_head']['nms_thresh']}): {worst:.4f}")
+    print(f"wrote {args.out} ({args.out.stat().st_size} bytes)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
