@@ -461,3 +461,65 @@ fn force_replaces_a_previous_run_without_stale_files() {
     assert_eq!(files.len(), n + 6, "our files plus notes.txt: {files:?}");
     assert!(std::fs::read_to_string(out.join("background.ply")).unwrap().contains("format ascii 1.0"));
 }
+
+/// `seg3d demo` on a fresh output folder: generates its scene (seed 7, scene 6) with
+/// seg3d-synth, runs the shipped model, writes every file `run` writes plus demo.json, and
+/// prints one table row per ground-truth object with its true size from ground_truth.json.
+#[test]
+fn demo_generates_a_scene_runs_the_shipped_model_and_prints_true_sizes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("demo");
+    let o = seg3d(&["demo", "--out", &s(&out)]);
+    ok(&o);
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    let scene = out.join("scenes/scene_0006");
+    for f in ["color.png", "depth.png", "labels.png", "camera.json", "ground_truth.json"] {
+        assert!(scene.join(f).is_file(), "{f} missing from {}", scene.display());
+    }
+    let report = check_run_outputs(&out, (320, 240));
+    assert!(report["weights"].as_str().unwrap().ends_with("models/tv_synth_r18n.safetensors"));
+    let gt = json(&scene.join("ground_truth.json"));
+    let demo = json(&out.join("demo.json"));
+    let objects = gt["objects"].as_array().unwrap();
+    let rows = demo["objects"].as_array().unwrap();
+    assert_eq!(rows.len(), objects.len());
+    assert!(stdout.contains("true WxHxD (mm)") && stdout.contains("error (px)"), "{stdout}");
+    for (o, r) in objects.iter().zip(rows) {
+        let d = &o["dimensions_m"];
+        let mm = |k: &str| d[k].as_f64().unwrap() * 1e3;
+        let true_size = format!("{:.0} x {:.0} x {:.0}", mm("width"), mm("height"), mm("depth"));
+        let class = o["class"].as_str().unwrap();
+        assert!(
+            stdout.lines().any(|l| l.contains(class) && l.contains(&true_size)),
+            "no row for {class} with its true size {true_size}:\n{stdout}"
+        );
+        assert_eq!(r["id"], o["id"]);
+        if let Some(i) = r["instance"].as_u64() {
+            // a matched detection: IoU at least the matching threshold, measured and errors given
+            assert!(r["mask_iou"].as_f64().unwrap() >= 0.5);
+            let det = &report["detections"][i as usize];
+            assert!(det["score"].as_f64().unwrap() >= 0.5, "demo's default score threshold is 0.5");
+            let (m, e) = (r["measured_mm"].as_array().unwrap(), r["error_mm"].as_array().unwrap());
+            for k in 0..3 {
+                let want = m[k].as_f64().unwrap() - r["true_mm"][k].as_f64().unwrap();
+                assert!((e[k].as_f64().unwrap() - want).abs() < 1e-6);
+            }
+        }
+    }
+    assert!(rows.iter().any(|r| r["instance"].is_u64()), "the shipped model matched no object:\n{stdout}");
+
+    // The folder exists now: refused without --force (exit 3), replaced with it.
+    let again = seg3d(&["demo", "--out", &s(&out)]);
+    assert_eq!(again.status.code(), Some(3), "{}", text(&again));
+    ok(&seg3d(&["demo", "--out", &s(&out), "--force"]));
+
+    // With the true masks every object is found at IoU 1 and no model runs.
+    let gt_out = tmp.path().join("demo_gt");
+    let o = seg3d(&["demo", "--out", &s(&gt_out), "--scene", &s(&scene), "--true-masks"]);
+    ok(&o);
+    let demo = json(&gt_out.join("demo.json"));
+    assert_eq!(demo["masks"], "ground truth");
+    for r in demo["objects"].as_array().unwrap() {
+        assert_eq!(r["mask_iou"].as_f64(), Some(1.0), "{r}");
+    }
+}
