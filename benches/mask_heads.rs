@@ -35,6 +35,7 @@ fn boxes(n: usize, [h, w]: [usize; 2]) -> Vec<RawDetection> {
 }
 
 fn bench(c: &mut Criterion) {
+    seg3d::allocator::tune_for_inference(); // as the seg3d binary does
     let device = Device::flex();
     let frame = bench_frame();
     let standard_cfg = ModelConfig::detectron2_mask_rcnn_r50_fpn_3x_coco();

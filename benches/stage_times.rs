@@ -87,6 +87,7 @@ fn peak_rss_kb() -> u64 {
 }
 
 fn main() {
+    seg3d::allocator::tune_for_inference(); // as the seg3d binary does
     let args = Args::parse();
     if args.runs == 0 {
         eprintln!("--runs must be at least 1");

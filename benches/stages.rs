@@ -42,6 +42,7 @@ fn fixed_detections(model: &MaskRcnn, proposals: &[[f32; 4]], n: usize) -> Vec<R
 }
 
 fn bench(c: &mut Criterion) {
+    seg3d::allocator::tune_for_inference(); // as the seg3d binary does
     let device = Device::flex();
     let frame = bench_frame();
     let config = ModelConfig::torchvision_maskrcnn_resnet50_fpn_coco();

@@ -4,6 +4,7 @@
 //! [`pipeline`], the choice of [`backend`], reading [`inputs`] and writing [`outputs`]; the
 //! `seg3d` binary is its command line.
 
+pub mod allocator;
 pub mod backend;
 pub mod demo;
 pub mod error;

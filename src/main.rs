@@ -355,6 +355,7 @@ fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
 }
 
 fn main() -> ExitCode {
+    seg3d::allocator::tune_for_inference();
     let cli = Cli::parse();
     let outcome = match cli.command {
         Command::Run(a) => run(a),

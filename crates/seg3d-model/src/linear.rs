@@ -55,6 +55,18 @@ impl LinearLayer {
         })
     }
 
+    /// The layer applied to the concatenation `[x, extra]` along the features, without
+    /// building it: `x W[..a] + extra W[a..] + b` with `a` the width of `x` (the same sums, split
+    /// in two products, saving the copy of every row that the concatenation costs).
+    pub fn forward_concat(&self, x: Tensor<2>, extra: Tensor<2>) -> Tensor<2> {
+        let [inputs, outputs] = self.weight.dims();
+        let a = x.dims()[1];
+        let w = self.weight.val();
+        let head = w.clone().slice([0..a, 0..outputs]);
+        let tail = w.slice([a..inputs, 0..outputs]);
+        burn::tensor::module::linear(x, head, Some(self.bias.val())) + extra.matmul(tail)
+    }
+
     /// Applies the layer to `[N, in]`.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         burn::tensor::module::linear(x, self.weight.val(), Some(self.bias.val()))

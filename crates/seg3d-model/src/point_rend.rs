@@ -295,14 +295,21 @@ impl PointRendMaskHead {
         let [d, _, p] = coarse.dims();
         let k = self.classes;
         let coarse_rows = coarse.swap_dims(1, 2).reshape([d * p, k]);
-        let mut x = Tensor::cat(vec![fine_rows, coarse_rows.clone()], 1);
+        // The first layer's input is `[fine, coarse]`, and so is every later one's when
+        // `coarse_pred_each_layer` (detectron2 concatenates the coarse prediction there); the
+        // layers take the two parts apart instead of concatenating.
+        let mut x = fine_rows;
+        let mut with_coarse = true;
         for fc in &self.point_fcs {
-            x = relu(fc.forward(x));
-            if self.coarse_pred_each_layer {
-                x = Tensor::cat(vec![x, coarse_rows.clone()], 1);
-            }
+            x = relu(if with_coarse { fc.forward_concat(x, coarse_rows.clone()) } else { fc.forward(x) });
+            with_coarse = self.coarse_pred_each_layer;
         }
-        self.point_predictor.forward(x).reshape([d, p, k]).swap_dims(1, 2)
+        let out = if with_coarse {
+            self.point_predictor.forward_concat(x, coarse_rows)
+        } else {
+            self.point_predictor.forward(x)
+        };
+        out.reshape([d, p, k]).swap_dims(1, 2)
     }
 
     /// Point logits at box-normalised `coords [D, P, 2]`.
