@@ -46,7 +46,7 @@ impl Taps {
 }
 
 /// The rows `y0..y1` and columns `x0..x1` read by the non-zero taps of a `w`-wide map.
-fn window(taps: &Taps, w: usize) -> Option<[usize; 4]> {
+pub fn tap_window(taps: &Taps, w: usize) -> Option<[usize; 4]> {
     let mut win: Option<[usize; 4]> = None;
     for (&i, &wt) in taps.index.iter().zip(&taps.weight) {
         if wt != 0.0 {
@@ -58,39 +58,74 @@ fn window(taps: &Taps, w: usize) -> Option<[usize; 4]> {
     win
 }
 
-/// Applies `taps` to `feature [1, C, H, W]`: returns `outputs x C` values, row-major (one row
-/// of channels per output), or `None` when the map cannot be read on the host.
-pub fn apply_taps(feature: &Tensor<4>, taps: &Taps) -> Option<Vec<f32>> {
-    let [_, c, _, w] = feature.dims();
-    let n = taps.outputs();
-    let mut out = vec![0f32; n * c];
-    let Some([y0, y1, x0, x1]) = window(taps, w) else {
-        return Some(out); // every tap is zero
-    };
-    let cols = x1 - x0;
-    let table = readback::floats(feature.clone().slice([0..1, 0..c, y0..y1, x0..x1]).permute([0, 2, 3, 1])).ok()?;
-    let threads = std::thread::available_parallelism().map(|t| t.get()).unwrap_or(1).clamp(1, n.max(1));
-    let per_thread = n.div_ceil(threads).max(1);
-    let table = &table;
-    std::thread::scope(|scope| {
-        for (chunk, rows) in out.chunks_mut(per_thread * c).enumerate() {
-            scope.spawn(move || {
-                for (j, row) in rows.chunks_mut(c).enumerate() {
-                    let o = chunk * per_thread + j;
-                    for t in taps.offsets[o]..taps.offsets[o + 1] {
-                        let wv = taps.weight[t];
-                        if wv == 0.0 {
-                            continue;
-                        }
-                        let i = taps.index[t];
-                        let at = ((i / w - y0) * cols + (i % w - x0)) * c;
-                        for (a, &v) in row.iter_mut().zip(&table[at..at + c]) {
-                            *a += wv * v;
+/// Rows `y0..y1`, columns `x0..x1` of a `[1, C, H, W]` map, copied to the host channel-last
+/// (`[rows * cols, C]`), so that several sets of taps can read one copy.
+#[derive(Debug, Clone)]
+pub struct HostWindow {
+    table: Vec<f32>,
+    channels: usize,
+    width: usize,
+    window: [usize; 4],
+}
+
+impl HostWindow {
+    /// Copies `window` (`[y0, y1, x0, x1]`) of `feature`; `None` when the map cannot be read on
+    /// the host.
+    pub fn read(feature: &Tensor<4>, window: [usize; 4]) -> Option<Self> {
+        let [_, c, _, w] = feature.dims();
+        let [y0, y1, x0, x1] = window;
+        let table = readback::floats(feature.clone().slice([0..1, 0..c, y0..y1, x0..x1]).permute([0, 2, 3, 1])).ok()?;
+        Some(HostWindow { table, channels: c, width: w, window })
+    }
+
+    /// Whether every non-zero tap reads inside the window.
+    pub fn covers(&self, taps: &Taps) -> bool {
+        let [y0, y1, x0, x1] = self.window;
+        tap_window(taps, self.width).is_none_or(|[a, b, c, d]| a >= y0 && b <= y1 && c >= x0 && d <= x1)
+    }
+
+    /// Applies `taps` (which the window must cover): `outputs x C` values, row-major (one row
+    /// of channels per output), outputs split across threads.
+    pub fn apply(&self, taps: &Taps) -> Vec<f32> {
+        debug_assert!(self.covers(taps), "taps outside the host window");
+        let (c, w) = (self.channels, self.width);
+        let [y0, _, x0, x1] = self.window;
+        let cols = x1 - x0;
+        let n = taps.outputs();
+        let mut out = vec![0f32; n * c];
+        let threads = std::thread::available_parallelism().map(|t| t.get()).unwrap_or(1).clamp(1, n.max(1));
+        let per_thread = n.div_ceil(threads).max(1);
+        let table = &self.table;
+        std::thread::scope(|scope| {
+            for (chunk, rows) in out.chunks_mut(per_thread * c).enumerate() {
+                scope.spawn(move || {
+                    for (j, row) in rows.chunks_mut(c).enumerate() {
+                        let o = chunk * per_thread + j;
+                        for t in taps.offsets[o]..taps.offsets[o + 1] {
+                            let wv = taps.weight[t];
+                            if wv == 0.0 {
+                                continue;
+                            }
+                            let i = taps.index[t];
+                            let at = ((i / w - y0) * cols + (i % w - x0)) * c;
+                            for (a, &v) in row.iter_mut().zip(&table[at..at + c]) {
+                                *a += wv * v;
+                            }
                         }
                     }
-                }
-            });
-        }
-    });
-    Some(out)
+                });
+            }
+        });
+        out
+    }
+}
+
+/// Applies `taps` to `feature [1, C, H, W]`, copying just the window they reach: returns
+/// `outputs x C` values, row-major, or `None` when the map cannot be read on the host.
+pub fn apply_taps(feature: &Tensor<4>, taps: &Taps) -> Option<Vec<f32>> {
+    let [_, c, _, w] = feature.dims();
+    match tap_window(taps, w) {
+        None => Some(vec![0f32; taps.outputs() * c]), // every tap is zero
+        Some(window) => Some(HostWindow::read(feature, window)?.apply(taps)),
+    }
 }

@@ -25,7 +25,7 @@ use burn::tensor::{Device, Int, Tensor};
 use crate::config::{ModelConfig, PointRendConfig};
 use crate::conv::{Conv2dLayer, ConvSource, ConvSpec};
 use crate::error::{ModelError, Result};
-use crate::host_sampling::{Taps, apply_taps, on_host};
+use crate::host_sampling::{HostWindow, Taps, apply_taps, on_host};
 use crate::linear::LinearLayer;
 use crate::mask_head::mask_classes;
 use crate::readback;
@@ -43,6 +43,23 @@ pub fn point_sample(input: Tensor<4>, coords: Tensor<4>) -> Tensor<4> {
             .with_padding_mode(GridSamplePaddingMode::Zeros)
             .with_align_corners(false),
     )
+}
+
+/// The rows and columns `[y0, y1, x0, x1]` of a `[1, C, H, W]` map of a `padded` image that
+/// bilinear samples inside `boxes` (image coordinates) can read, with a pixel of margin; `None`
+/// for no boxes.
+fn box_window(boxes: &[[f32; 4]], [_, _, h, w]: [usize; 4], [ph, pw]: [usize; 2]) -> Option<[usize; 4]> {
+    let (sy, sx) = (h as f32 / ph as f32, w as f32 / pw as f32);
+    let to_map = |v: f32, s: f32| v * s - 0.5;
+    let lo = |v: f32, s: f32| (to_map(v, s).floor() - 1.0).max(0.0) as usize;
+    let hi = |v: f32, s: f32, n: usize| ((to_map(v, s).floor() + 3.0).max(0.0) as usize).min(n);
+    let mut win: Option<[usize; 4]> = None;
+    for b in boxes {
+        let r = [lo(b[1], sy), hi(b[3], sy, h), lo(b[0], sx), hi(b[2], sx, w)];
+        let v = win.get_or_insert(r);
+        *v = [v[0].min(r[0]), v[1].max(r[1]), v[2].min(r[2]), v[3].max(r[3])];
+    }
+    win.filter(|[y0, y1, x0, x1]| y0 < y1 && x0 < x1)
 }
 
 /// The regular `side` x `side` grid of points `((j + 0.5) / side, (i + 0.5) / side)`,
@@ -209,6 +226,7 @@ impl PointRendMaskHead {
     fn fine_feature_rows_host(
         &self,
         p2: &Tensor<4>,
+        host_p2: Option<&HostWindow>,
         boxes: &[[f32; 4]],
         coords: &[f32],
         padded: [usize; 2],
@@ -236,15 +254,20 @@ impl PointRendMaskHead {
                 taps.close_output();
             }
         }
-        let rows = apply_taps(p2, &taps)?;
+        let rows = match host_p2 {
+            Some(window) if window.covers(&taps) => window.apply(&taps),
+            _ => apply_taps(p2, &taps)?,
+        };
         Some(to_device(rows, [boxes.len() * per_box, c], &p2.device()))
     }
 
     /// Fine-grained features at `coords` as rows `[D * P, C]`: on the host for the CPU
-    /// backends, else sampled on the device.
+    /// backends (from `host_p2`, the host copy of p2 under the boxes, when it covers the
+    /// samples), else sampled on the device.
     fn fine_feature_rows(
         &self,
         p2: &Tensor<4>,
+        host_p2: Option<&HostWindow>,
         boxes: &[[f32; 4]],
         boxes_t: &Tensor<2>,
         coords: &[f32],
@@ -253,7 +276,7 @@ impl PointRendMaskHead {
         let d = boxes.len();
         let p = coords.len() / 2 / d.max(1);
         if on_host(&p2.device())
-            && let Some(rows) = self.fine_feature_rows_host(p2, boxes, coords, padded)
+            && let Some(rows) = self.fine_feature_rows_host(p2, host_p2, boxes, coords, padded)
         {
             return rows;
         }
@@ -267,6 +290,7 @@ impl PointRendMaskHead {
     pub fn coarse_logits(
         &self,
         p2: &Tensor<4>,
+        host_p2: Option<&HostWindow>,
         boxes: &[[f32; 4]],
         boxes_t: &Tensor<2>,
         padded: [usize; 2],
@@ -275,8 +299,10 @@ impl PointRendMaskHead {
         let g = self.coarse_grid;
         let grid: Vec<f32> = regular_grid(g).repeat(d);
         let c = p2.dims()[1];
-        let features =
-            self.fine_feature_rows(p2, boxes, boxes_t, &grid, padded).reshape([d, g, g, c]).permute([0, 3, 1, 2]);
+        let features = self
+            .fine_feature_rows(p2, host_p2, boxes, boxes_t, &grid, padded)
+            .reshape([d, g, g, c])
+            .permute([0, 3, 1, 2]);
         let mut x = features.clone();
         if let Some(rc) = &self.reduce_channel {
             x = relu(rc.forward(x));
@@ -317,6 +343,7 @@ impl PointRendMaskHead {
     fn point_logits(
         &self,
         p2: &Tensor<4>,
+        host_p2: Option<&HostWindow>,
         boxes: &[[f32; 4]],
         boxes_t: &Tensor<2>,
         coarse: &Tensor<4>,
@@ -325,7 +352,7 @@ impl PointRendMaskHead {
         padded: [usize; 2],
     ) -> Tensor<3> {
         let [d, p, _] = coords.dims();
-        let fine = self.fine_feature_rows(p2, boxes, boxes_t, coords_host, padded);
+        let fine = self.fine_feature_rows(p2, host_p2, boxes, boxes_t, coords_host, padded);
         let coarse_at = point_sample(coarse.clone(), coords.reshape([d, p, 1, 2])).reshape([d, self.classes, p]);
         self.point_head(fine, coarse_at)
     }
@@ -346,7 +373,15 @@ impl PointRendMaskHead {
         let device = p2.device();
         let d = boxes.len();
         let box_t = to_device(boxes.iter().flatten().copied().collect(), [d, 4], &device);
-        let (coarse_features, coarse) = self.coarse_logits(p2, boxes, &box_t, padded);
+        // On the CPU backends p2 under the boxes is copied to the host once, for the coarse
+        // grid and every subdivision step.
+        let host_p2 = if on_host(&device) {
+            box_window(boxes, p2.dims(), padded).and_then(|w| HostWindow::read(p2, w))
+        } else {
+            None
+        };
+        let host_p2 = host_p2.as_ref();
+        let (coarse_features, coarse) = self.coarse_logits(p2, host_p2, boxes, &box_t, padded);
         let label_rows: Vec<i64> = labels.iter().enumerate().map(|(i, &l)| (i * self.classes + l) as i64).collect();
         let label_rows = index_tensor(label_rows, &device);
         let own_class = |t: Tensor<3>| -> Tensor<3> {
@@ -359,7 +394,7 @@ impl PointRendMaskHead {
         // Step 0: the regular grid.
         let grid = regular_grid(init).repeat(d);
         let coords = to_device(grid.clone(), [d, init * init, 2], &device);
-        let point_logits = self.point_logits(p2, boxes, &box_t, &coarse, &grid, coords.clone(), padded);
+        let point_logits = self.point_logits(p2, host_p2, boxes, &box_t, &coarse, &grid, coords.clone(), padded);
         let mut logits = own_class(point_logits.clone()).reshape([d, 1, init, init]);
         if trace {
             let idx: Vec<i64> = (0..(init * init) as i64).collect();
@@ -399,7 +434,8 @@ impl PointRendMaskHead {
                 .collect();
             let idx: Tensor<2, Int> = index_tensor(chosen, &device).reshape([d, n]);
             let coords = to_device(coords_host.clone(), [d, n, 2], &device);
-            let point_logits = self.point_logits(p2, boxes, &box_t, &coarse, &coords_host, coords.clone(), padded);
+            let point_logits =
+                self.point_logits(p2, host_p2, boxes, &box_t, &coarse, &coords_host, coords.clone(), padded);
             let own = own_class(point_logits.clone());
             logits = logits
                 .reshape([d, 1, side * side])
@@ -439,6 +475,33 @@ mod tests {
     fn detectron2_default_schedule_starts_at_28_with_3_steps() {
         let config = ModelConfig::detectron2_pointrend_rcnn_r50_fpn_3x_coco();
         assert_eq!(subdivision_schedule(config.point_rend.as_ref().unwrap()), (28, 3));
+    }
+
+    /// The host copy of p2 must hold every pixel a sample inside a box reads (else the point
+    /// sampling falls back to copying p2 again at each step).
+    #[test]
+    fn box_window_holds_the_bilinear_taps_of_samples_inside_the_boxes() {
+        let (h, w, padded) = (50usize, 60usize, [200usize, 240usize]);
+        let boxes = [[10.3f32, 20.7, 90.2, 150.9], [0.0, 0.0, 3.0, 2.0], [200.0, 180.0, 240.0, 200.0]];
+        let [y0, y1, x0, x1] = box_window(&boxes, [1, 8, h, w], padded).unwrap();
+        for b in &boxes {
+            for (px, py) in [(0.0f32, 0.0f32), (1.0, 1.0), (0.0, 1.0), (1.0, 0.0), (0.5, 0.5)] {
+                // grid_sample, align_corners false: pixel = normalised * size - 0.5
+                let x = (px * (b[2] - b[0]) + b[0]) / padded[1] as f32 * w as f32 - 0.5;
+                let y = (py * (b[3] - b[1]) + b[1]) / padded[0] as f32 * h as f32 - 0.5;
+                for xx in [x.floor(), x.floor() + 1.0] {
+                    if xx >= 0.0 && (xx as usize) < w {
+                        assert!((x0..x1).contains(&(xx as usize)), "column {xx} outside {x0}..{x1}");
+                    }
+                }
+                for yy in [y.floor(), y.floor() + 1.0] {
+                    if yy >= 0.0 && (yy as usize) < h {
+                        assert!((y0..y1).contains(&(yy as usize)), "row {yy} outside {y0}..{y1}");
+                    }
+                }
+            }
+        }
+        assert_eq!(box_window(&[], [1, 8, h, w], padded), None);
     }
 
     #[test]
