@@ -2,47 +2,14 @@
 //! on flex and wgpu, the other subcommands, sequences, and each bad input giving its message
 //! and documented exit code.
 
+#[path = "common/cli.rs"]
+mod cli;
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
+use cli::{json, ok, s, seg3d, text};
 use serde_json::Value;
-
-/// The binary under test: `$SEG3D_BIN` when set (a copy, for a target folder that another
-/// checkout builds into at the same time), else the one cargo built.
-fn bin() -> String {
-    std::env::var("SEG3D_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_seg3d").to_string())
-}
-
-fn seg3d(args: &[&str]) -> Output {
-    assert_is_ours();
-    Command::new(bin())
-        .args(args)
-        .env("XDG_RUNTIME_DIR", std::env::var("XDG_RUNTIME_DIR").unwrap_or_else(|_| "/tmp/seg3d-xdg".into()))
-        .output()
-        .expect("the seg3d binary runs")
-}
-
-/// Another checkout building into the same target folder replaces `target/debug/seg3d` with
-/// its own build; say so rather than fail obscurely.
-fn assert_is_ours() {
-    let o = Command::new(bin()).arg("--help").output().expect("the seg3d binary runs");
-    assert!(
-        String::from_utf8_lossy(&o.stdout).contains("inspect"),
-        "{} is not this checkout's seg3d (a concurrent build from another checkout sharing \
-         CARGO_TARGET_DIR replaced it); rebuild and rerun, or point SEG3D_BIN at a copy",
-        bin()
-    );
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
-
-fn ok(o: &Output) {
-    assert!(o.status.success(), "seg3d failed ({:?}):\n{}", o.status.code(), text(o));
-}
 
 fn sample(name: &str) -> String {
     common::repo_root().join("data/sample").join(name).display().to_string()
@@ -50,10 +17,6 @@ fn sample(name: &str) -> String {
 
 fn fixture(name: &str) -> String {
     common::fixture_path(name).display().to_string()
-}
-
-fn s(p: &Path) -> String {
-    p.display().to_string()
 }
 
 /// The vertex count of a PLY file, after checking that the header is well formed and the body
@@ -75,10 +38,6 @@ fn ply_vertices(path: &Path) -> usize {
 fn png_size(path: &Path) -> (u32, u32) {
     let img = image::open(path).unwrap_or_else(|e| panic!("{} does not decode: {e}", path.display()));
     (img.width(), img.height())
-}
-
-fn json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 /// Checks every file of a `run` output folder against `report.json`; returns the report.

@@ -2,41 +2,12 @@
 //! pycocotools' figures (crates/seg3d-eval/tests/fixtures), a model run writes its predictions
 //! and figures, and bad inputs give their exit codes.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::PathBuf;
 
-use serde_json::Value;
+#[path = "common/cli.rs"]
+mod cli;
 
-fn bin() -> String {
-    std::env::var("SEG3D_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_seg3d").to_string())
-}
-
-fn seg3d(args: &[&str]) -> Output {
-    let help = Command::new(bin()).arg("--help").output().expect("the seg3d binary runs");
-    assert!(
-        String::from_utf8_lossy(&help.stdout).contains("eval"),
-        "{} has no eval subcommand: another checkout sharing CARGO_TARGET_DIR replaced it; rebuild, or \
-         point SEG3D_BIN at a copy",
-        bin()
-    );
-    Command::new(bin())
-        .args(args)
-        .env("XDG_RUNTIME_DIR", std::env::var("XDG_RUNTIME_DIR").unwrap_or_else(|_| "/tmp/seg3d-xdg".into()))
-        .output()
-        .expect("the seg3d binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
-
-fn ok(o: &Output) {
-    assert!(o.status.success(), "seg3d failed ({:?}):\n{}", o.status.code(), text(o));
-}
-
-fn json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
+use cli::{json, ok, seg3d, text};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

@@ -3,41 +3,12 @@
 //! counts, same seed same bytes, and each bad option with its message and exit code.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-use serde_json::Value;
+#[path = "common/cli.rs"]
+mod cli;
 
-/// The binary under test: `$SEG3D_BIN` when set, else the one cargo built.
-fn bin() -> String {
-    std::env::var("SEG3D_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_seg3d").to_string())
-}
-
-fn seg3d(args: &[&str]) -> Output {
-    let help = Command::new(bin()).arg("--help").output().expect("the seg3d binary runs");
-    assert!(
-        String::from_utf8_lossy(&help.stdout).contains("synth"),
-        "{} has no synth subcommand: another checkout sharing CARGO_TARGET_DIR replaced it; rebuild, or \
-         point SEG3D_BIN at a copy",
-        bin()
-    );
-    Command::new(bin()).args(args).output().expect("the seg3d binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
-}
-
-fn ok(o: &Output) {
-    assert!(o.status.success(), "seg3d failed ({:?}):\n{}", o.status.code(), text(o));
-}
-
-fn json(path: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
-fn s(p: &Path) -> String {
-    p.display().to_string()
-}
+use cli::{json, ok, s, seg3d, text};
 
 const FILES: [&str; 5] = ["color.png", "depth.png", "labels.png", "camera.json", "ground_truth.json"];
 
