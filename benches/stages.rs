@@ -14,8 +14,6 @@
 
 mod support;
 
-use std::path::Path;
-
 use burn::tensor::Device;
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
 use seg3d::pipeline::instances_of;
@@ -145,11 +143,7 @@ fn bench(c: &mut Criterion) {
 }
 
 fn tum_rgbd() -> Option<(seg3d::Frame, seg3d_lift::Camera)> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let shared = std::env::var_os("SEG3D_SAMPLE_DATA")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| root.join("../shared/data/rgbd"));
-    let dir = shared.join("tum_desk");
+    let dir = support::shared_sample_data()?.join("tum_desk");
     let camera = seg3d::inputs::read_camera(&dir.join("camera.json")).ok()?;
     let frame = seg3d::inputs::read_frame(&dir.join("color.png"), &dir.join("depth.png"), &camera, None).ok()?;
     Some((frame, camera))

@@ -4,6 +4,9 @@
 
 #![allow(dead_code)] // each bench target uses a different part
 
+#[path = "../../tests/common/mod.rs"]
+mod common;
+
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -116,32 +119,23 @@ impl Frame {
 
 /// Reads a PNG or JPEG as RGB.
 pub fn read_frame(path: &Path) -> Frame {
-    let img = image::open(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display())).to_rgb8();
-    Frame {
-        width: img.width() as usize,
-        height: img.height() as usize,
-        rgb: img.into_raw(),
-        source: path.display().to_string(),
+    let (width, height, rgb) = common::load_rgb(path);
+    Frame { width, height, rgb, source: path.display().to_string() }
+}
+
+/// The benchmark frame: the TUM desk photo (640x480) from the shared sample data
+/// (`$SEG3D_SAMPLE_DATA` or `../shared/data/rgbd`); when it is absent (said loudly), the
+/// repository's own 320x240 sample, which the models resize to the same 800x1067 input.
+pub fn bench_frame() -> Frame {
+    match common::sample_data() {
+        Some(dir) => read_frame(&dir.join("tum_desk/color.png")),
+        None => read_frame(&common::repo_root().join("data/sample/color.png")),
     }
 }
 
-/// The benchmark frame: the TUM desk photo (640x480) from `$SEG3D_SAMPLE_DATA` or
-/// `../shared/data/rgbd`; when it is absent, says so loudly and uses the repository's own
-/// 320x240 sample, which the models resize to the same 800x1067 input.
-pub fn bench_frame() -> Frame {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let shared =
-        std::env::var_os("SEG3D_SAMPLE_DATA").map(PathBuf::from).unwrap_or_else(|| root.join("../shared/data/rgbd"));
-    let tum = shared.join("tum_desk/color.png");
-    if tum.exists() {
-        return read_frame(&tum);
-    }
-    eprintln!(
-        "\n*** {} is absent (set SEG3D_SAMPLE_DATA): benchmarking the repository's own \
-         data/sample/color.png instead\n",
-        tum.display()
-    );
-    read_frame(&root.join("data/sample/color.png"))
+/// The shared RGB-D sample folder, or `None` (said loudly).
+pub fn shared_sample_data() -> Option<PathBuf> {
+    common::sample_data()
 }
 
 /// Waits until the device has finished the work queued so far.
