@@ -16,7 +16,7 @@ pub const STAT_NAMES: [&str; 12] =
 /// 10, 100 detections, AR small/medium/large; -1 where there is no ground truth to measure.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
-    /// `segm` or `bbox`.
+    /// `segm`, `bbox` or `boundary` ([`IouType::name`]).
     pub iou_type: String,
     /// The twelve numbers, see [`STAT_NAMES`].
     pub stats: [f64; 12],
@@ -94,9 +94,5 @@ pub fn evaluate(ds: &Dataset, iou_type: IouType) -> Summary {
     ];
     let per_category =
         ds.categories.iter().enumerate().map(|(k, (_, name))| (name.clone(), ap(&[k], None, all, m100))).collect();
-    let iou_type = match iou_type {
-        IouType::Segm => "segm",
-        IouType::Bbox => "bbox",
-    };
-    Summary { iou_type: iou_type.into(), stats, per_category }
+    Summary { iou_type: iou_type.name().into(), stats, per_category }
 }

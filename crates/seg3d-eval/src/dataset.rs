@@ -7,10 +7,12 @@
 //! ground truth's), `category_id` the class's position in [`ObjectClass::ALL`] plus one.
 
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
 
 use seg3d_synth::{GroundTruth, ObjectClass};
 use serde::{Deserialize, Serialize};
 
+use crate::boundary::{DILATION_RATIO, mask_to_boundary};
 use crate::error::{EvalError, Result};
 use crate::masks::{Mask, Rle};
 
@@ -27,6 +29,21 @@ pub struct GroundTruthObject {
     pub bbox: [f64; 4],
     /// Visible mask.
     pub mask: Mask,
+    /// Its boundary, made on first use.
+    boundary: OnceLock<Mask>,
+}
+
+impl GroundTruthObject {
+    /// A ground-truth object (its boundary is computed when first asked for).
+    pub fn new(id: u64, category: u32, area: f64, bbox: [f64; 4], mask: Mask) -> GroundTruthObject {
+        GroundTruthObject { id, category, area, bbox, mask, boundary: OnceLock::new() }
+    }
+
+    /// The mask's boundary at [`DILATION_RATIO`] ([`mask_to_boundary`]), computed once: the
+    /// boundary-iou-api's `ann["boundary"]`.
+    pub fn boundary(&self) -> &Mask {
+        self.boundary.get_or_init(|| mask_to_boundary(&self.mask, DILATION_RATIO))
+    }
 }
 
 /// One prediction.
@@ -38,8 +55,23 @@ pub struct Detection {
     pub score: f64,
     /// `[x, y, w, h]`.
     pub bbox: [f64; 4],
-    /// The mask (needed for mask AP).
+    /// The mask (needed for mask and boundary AP).
     pub mask: Option<Mask>,
+    /// Its boundary, made on first use.
+    boundary: OnceLock<Mask>,
+}
+
+impl Detection {
+    /// A detection (its mask's boundary is computed when first asked for).
+    pub fn new(category: u32, score: f64, bbox: [f64; 4], mask: Option<Mask>) -> Detection {
+        Detection { category, score, bbox, mask, boundary: OnceLock::new() }
+    }
+
+    /// The mask's boundary at [`DILATION_RATIO`], computed once; `None` without a mask.
+    pub fn boundary(&self) -> Option<&Mask> {
+        let m = self.mask.as_ref()?;
+        Some(self.boundary.get_or_init(|| mask_to_boundary(m, DILATION_RATIO)))
+    }
 }
 
 /// One image (scene).
@@ -126,13 +158,13 @@ pub fn load_scenes(dir: &Path) -> Result<Dataset> {
                 ));
             }
             let b = o.bbox_px;
-            gts.push(GroundTruthObject {
-                id: next_id,
-                category: category_id(o.class),
-                area: o.visible_px as f64,
-                bbox: [b[0] as f64, b[1] as f64, (b[2] - b[0]) as f64, (b[3] - b[1]) as f64],
+            gts.push(GroundTruthObject::new(
+                next_id,
+                category_id(o.class),
+                o.visible_px as f64,
+                [b[0] as f64, b[1] as f64, (b[2] - b[0]) as f64, (b[3] - b[1]) as f64],
                 mask,
-            });
+            ));
             next_id += 1;
         }
         let name = f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -173,7 +205,7 @@ impl Dataset {
                     return Err(invalid(source, format!("prediction {n} has neither bbox nor segmentation")));
                 }
             };
-            img.dts.push(Detection { category: r.category_id, score: r.score, bbox, mask });
+            img.dts.push(Detection::new(r.category_id, r.score, bbox, mask));
         }
         Ok(())
     }

@@ -6,20 +6,28 @@
 //! precision and at most 100 detections per image. It reimplements pycocotools' `COCOeval`
 //! step for step ([`matching`]: `evaluateImg`, [`accumulate`](mod@accumulate): `accumulate`,
 //! [`coco`]: `summarize`) and is checked against pycocotools on committed predictions
-//! (`tests/pycocotools.rs`). No deep-learning dependency.
+//! (`tests/pycocotools.rs`). Boundary AP ([`boundary`], Cheng et al. 2021) is the same COCO AP
+//! with min(mask IoU, boundary IoU) as the IoU ([`IouType::Boundary`]), checked against the
+//! boundary-iou-api's definition (`tests/boundary_reference.rs`); [`matched`](mod@matched)
+//! gives the mean mask and boundary IoU of the objects found at score >= 0.5. No
+//! deep-learning dependency.
 
 #![warn(missing_docs)]
 
 pub mod accumulate;
+pub mod boundary;
 pub mod coco;
 pub mod dataset;
 pub mod error;
 pub mod masks;
+pub mod matched;
 pub mod matching;
 pub mod params;
 
+pub use boundary::{DILATION_RATIO, boundary_iou, dilation_px, mask_to_boundary};
 pub use coco::{STAT_NAMES, Summary, evaluate};
 pub use dataset::{CocoResult, Dataset, Detection, EvalImage, GroundTruthObject, category_id, load_scenes};
 pub use error::{EvalError, Result};
 pub use masks::{Mask, Rle};
+pub use matched::{Matched, matched};
 pub use matching::IouType;

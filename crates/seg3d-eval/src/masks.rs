@@ -30,9 +30,25 @@ pub struct Rle {
 impl Mask {
     /// From a row-major image of `width * height` values.
     pub fn from_fn(width: u32, height: u32, inside: impl Fn(u32, u32) -> bool) -> Mask {
+        Mask::tight(width, height, [0, 0, width, height], inside)
+    }
+
+    /// From the pixels of a window `[x0, y0, w, h]` of the image (row-major, `w * h` values;
+    /// everything outside the window is outside the mask), shrunk to the tight rectangle.
+    pub fn from_window(width: u32, height: u32, window: [u32; 4], bits: &[bool]) -> Mask {
+        let [_, _, ww, wh] = window;
+        assert_eq!(bits.len(), (ww * wh) as usize, "one value per window pixel");
+        Mask::tight(width, height, window, |x, y| bits[(y * ww + x) as usize])
+    }
+
+    /// The mask whose pixels inside `window` (`[x0, y0, w, h]`) are `inside(x - x0, y - y0)`,
+    /// stored as its tight rectangle.
+    fn tight(width: u32, height: u32, window: [u32; 4], inside: impl Fn(u32, u32) -> bool) -> Mask {
+        let [wx, wy, ww, wh] = window;
+        assert!(wx + ww <= width && wy + wh <= height, "window inside the image");
         let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
-        for y in 0..height {
-            for x in 0..width {
+        for y in 0..wh {
+            for x in 0..ww {
                 if inside(x, y) {
                     x0 = x0.min(x);
                     y0 = y0.min(y);
@@ -51,7 +67,7 @@ impl Mask {
             }
         }
         let area = bits.iter().filter(|&&b| b).count() as u64;
-        Mask { width, height, rect: [x0, y0, x1, y1], bits, area }
+        Mask { width, height, rect: [wx + x0, wy + y0, wx + x1, wy + y1], bits, area }
     }
 
     /// Pixels inside.

@@ -2,6 +2,7 @@
 //! and detection limit: pycocotools' `COCOeval.evaluateImg`, step for step.
 
 use crate::dataset::{Detection, GroundTruthObject};
+use crate::masks::{box_iou, mask_iou};
 use crate::params::{AreaRange, Params};
 
 /// Which IoU to match on.
@@ -11,6 +12,21 @@ pub enum IouType {
     Segm,
     /// Box IoU (`bbox`).
     Bbox,
+    /// Boundary AP's IoU (the boundary-iou-api's `boundary`): min(mask IoU, boundary IoU), see
+    /// [`crate::boundary`]. (Their COCOeval takes the minimum for non-crowd ground truth only
+    /// and keeps the mask IoU for crowd regions; the scenes have no crowd.)
+    Boundary,
+}
+
+impl IouType {
+    /// The name pycocotools and the boundary-iou-api give it: `segm`, `bbox`, `boundary`.
+    pub fn name(self) -> &'static str {
+        match self {
+            IouType::Segm => "segm",
+            IouType::Bbox => "bbox",
+            IouType::Boundary => "boundary",
+        }
+    }
 }
 
 /// The result for one (image, category, area range, max detections).
@@ -27,23 +43,26 @@ pub struct ImageEval {
     pub gt_ignore: Vec<bool>,
 }
 
-/// The detection's area for the range check: the mask's (segm) or the box's (bbox), as
-/// pycocotools' `loadRes` sets it.
+/// The detection's area for the range check: the mask's (segm, boundary) or the box's (bbox),
+/// as pycocotools' `loadRes` sets it (for masks, from results without a `bbox`, as detectron2
+/// passes them).
 pub fn det_area(d: &Detection, iou_type: IouType) -> f64 {
     match iou_type {
-        IouType::Segm => d.mask.as_ref().map_or(0.0, |m| m.area() as f64),
+        IouType::Segm | IouType::Boundary => d.mask.as_ref().map_or(0.0, |m| m.area() as f64),
         IouType::Bbox => d.bbox[2] * d.bbox[3],
     }
 }
 
-/// The IoU of a detection and a ground truth.
+/// The IoU of a detection and a ground truth (0 for a detection without a mask, in segm and
+/// boundary).
 pub fn iou(d: &Detection, g: &GroundTruthObject, iou_type: IouType) -> f64 {
     match iou_type {
-        IouType::Segm => match &d.mask {
-            Some(m) => crate::masks::mask_iou(m, &g.mask),
-            None => 0.0,
+        IouType::Bbox => box_iou(&d.bbox, &g.bbox),
+        IouType::Segm => d.mask.as_ref().map_or(0.0, |m| mask_iou(m, &g.mask)),
+        IouType::Boundary => match (&d.mask, d.boundary()) {
+            (Some(m), Some(b)) => mask_iou(m, &g.mask).min(mask_iou(b, g.boundary())),
+            _ => 0.0,
         },
-        IouType::Bbox => crate::masks::box_iou(&d.bbox, &g.bbox),
     }
 }
 
