@@ -4,35 +4,19 @@
 //! made by `tests/reference/eval_pycocotools.py` at the repository root), to 1e-3. The
 //! expected numbers come from pycocotools, not from this crate.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use seg3d_eval::{CocoResult, IouType, STAT_NAMES, evaluate, load_scenes};
-use seg3d_synth::{SceneConfig, SynthConfig, synthesize, write_scene};
-use serde_json::Value;
 
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
-}
-
-/// The scenes of `seg3d synth --seed 7 --count 8 --size 320x240 --distance 0.5 1.5`.
-fn scenes(dir: &Path) {
-    let config = SynthConfig {
-        scene: SceneConfig { width: 320, height: 240, distance_m: [0.5, 1.5], ..SceneConfig::default() },
-        noise: None,
-    };
-    for i in 0..8 {
-        let frame = synthesize(&config, 7, i).unwrap();
-        write_scene(&dir.join(format!("scene_{i:04}")), &frame, false).unwrap();
-    }
-}
+mod common;
+use common::{fixture, fixture_json, scenes};
 
 #[test]
 fn mask_and_box_ap_match_pycocotools() {
     let tmp = tempfile::tempdir().unwrap();
     scenes(tmp.path());
     let mut ds = load_scenes(tmp.path()).unwrap();
-    let expected: Value =
-        serde_json::from_str(&std::fs::read_to_string(fixture("pycocotools_expected.json")).unwrap()).unwrap();
+    let expected = fixture_json("pycocotools_expected.json");
     assert_eq!(ds.images.len() as u64, expected["images"].as_u64().unwrap());
     let n_gt: usize = ds.images.iter().map(|i| i.gts.len()).sum();
     assert_eq!(n_gt as u64, expected["ground_truth"].as_u64().unwrap(), "the regenerated scenes are the fixture's");
@@ -81,7 +65,7 @@ fn the_true_masks_score_one_and_no_predictions_zero() {
         })
         .collect();
     ds.add_predictions(&perfect, Path::new("<perfect>")).unwrap();
-    for t in [IouType::Segm, IouType::Bbox] {
+    for t in [IouType::Segm, IouType::Bbox, IouType::Boundary] {
         let s = evaluate(&ds, t);
         for (k, name) in STAT_NAMES.iter().enumerate() {
             if *name == "AR1" {
