@@ -1,9 +1,10 @@
-//! `seg3d eval`: COCO mask and box AP ([`seg3d_eval`]) of predictions on a folder of
-//! `seg3d synth` scenes, the predictions read from a COCO results file or made by a model.
+//! `seg3d eval`: COCO mask, box and boundary AP ([`seg3d_eval`]) of predictions on a folder of
+//! `seg3d synth` scenes, the predictions read from a COCO results file or made by a model, and
+//! the mean mask and boundary IoU of the objects matched at score >= 0.5.
 
 use std::path::Path;
 
-use seg3d_eval::{CocoResult, Dataset, IouType, Mask, STAT_NAMES, Summary, evaluate};
+use seg3d_eval::{CocoResult, DILATION_RATIO, Dataset, IouType, Mask, Matched, STAT_NAMES, Summary, evaluate, matched};
 use seg3d_model::Detection;
 use seg3d_synth::ObjectClass;
 use serde::Serialize;
@@ -74,19 +75,39 @@ pub struct EvalReport {
     pub segm: Summary,
     /// Box AP.
     pub bbox: Summary,
+    /// Boundary AP (Cheng et al. 2021): COCO AP with min(mask IoU, boundary IoU) as the IoU.
+    pub boundary: Summary,
+    /// The boundary width as a fraction of the image diagonal (boundary AP and `matched`).
+    pub boundary_dilation_ratio: f64,
+    /// Per object, its best same-class detection at score >= 0.5 with mask IoU >= 0.5: the
+    /// count and the mean mask and boundary IoU of the matched objects.
+    pub matched: Matched,
 }
 
-/// Evaluates mask and box AP and prints them.
+/// Evaluates mask, box and boundary AP and the matched figure, and prints them.
 pub fn report(ds: &Dataset) -> EvalReport {
     let segm = evaluate(ds, IouType::Segm);
     let bbox = evaluate(ds, IouType::Bbox);
-    println!("{:<6} {:>8} {:>8}", "", "mask", "box");
+    let boundary = evaluate(ds, IouType::Boundary);
+    let matched = matched(ds);
+    println!("{:<6} {:>8} {:>8} {:>8}", "", "mask", "box", "boundary");
     for (k, name) in STAT_NAMES.iter().enumerate() {
-        println!("{name:<6} {:>8.4} {:>8.4}", segm.stats[k], bbox.stats[k]);
+        println!("{name:<6} {:>8.4} {:>8.4} {:>8.4}", segm.stats[k], bbox.stats[k], boundary.stats[k]);
     }
-    for ((name, m), (_, b)) in segm.per_category.iter().zip(&bbox.per_category) {
-        println!("AP {name:<6} {m:>5.4} {b:>8.4}");
+    for (((name, m), (_, b)), (_, c)) in segm.per_category.iter().zip(&bbox.per_category).zip(&boundary.per_category) {
+        println!("AP {name:<6} {m:>5.4} {b:>8.4} {c:>8.4}");
     }
+    let mean = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |v| format!("{v:.4}"));
+    println!(
+        "matched (best same-class detection at score >= {}, mask IoU >= {}): {} of {} objects; \
+         mean mask IoU {}, mean boundary IoU {}",
+        matched.min_score,
+        matched.min_mask_iou,
+        matched.matched_objects,
+        matched.objects,
+        mean(matched.mean_mask_iou_of_matched),
+        mean(matched.mean_boundary_iou_of_matched),
+    );
     EvalReport {
         scenes: ds.images.len(),
         ground_truth: ds.images.iter().map(|i| i.gts.len()).sum(),
@@ -94,5 +115,8 @@ pub fn report(ds: &Dataset) -> EvalReport {
         stat_names: STAT_NAMES,
         segm,
         bbox,
+        boundary,
+        boundary_dilation_ratio: DILATION_RATIO,
+        matched,
     }
 }

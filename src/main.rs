@@ -42,7 +42,20 @@ enum Command {
     /// Generate seeded synthetic tabletop scenes with ground truth (colour, depth, labels,
     /// camera, sizes and poses), one folder per scene.
     Synth(SynthArgs),
-    /// COCO mask and box AP on a folder of synth scenes, of a predictions file or a model.
+    /// COCO mask, box and boundary AP on a folder of synth scenes, of a predictions file or a
+    /// model, and the mean mask and boundary IoU of the objects found.
+    ///
+    /// Boundary AP (Cheng et al. 2021, as their boundary-iou-api computes it): COCO AP in which
+    /// the IoU of a detection and an object is min(mask IoU, boundary IoU). A mask's boundary is
+    /// the mask minus its erosion by d px (3x3 square, d times, the image padded with 1 px of
+    /// zeros so that the image border counts as outside): its pixels within d px of its outside
+    /// or of the image border, d = max(1, round(0.02 x image diagonal)), 8 px at 320x240.
+    /// Boundary IoU of two masks is the IoU of their boundaries.
+    ///
+    /// Matched: each ground-truth object's detection of the same class with score >= 0.5 and
+    /// the highest mask IoU with it, if that IoU is >= 0.5. Printed, and written to --out as
+    /// `matched`: `matched_objects` of `objects`, `mean_mask_iou_of_matched` and
+    /// `mean_boundary_iou_of_matched` (means over the matched objects).
     Eval(EvalArgs),
     /// Generate a synthetic scene, run the shipped model on it, lift, write what `run` writes,
     /// and print true against measured object sizes (the paper's Table 2).
@@ -274,7 +287,9 @@ struct EvalArgs {
     /// Also write the model's predictions as COCO results (with --weights).
     #[arg(long, value_name = "FILE", requires = "weights")]
     write_predictions: Option<PathBuf>,
-    /// Write the figures as JSON.
+    /// Write the figures as JSON: `segm`, `bbox` and `boundary` (mask, box and boundary AP:
+    /// `stats` in the order of `stat_names`, `per_category` AP), `boundary_dilation_ratio`
+    /// (0.02) and `matched` (see above).
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
     /// Replace existing output files.

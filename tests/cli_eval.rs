@@ -1,6 +1,7 @@
 //! `seg3d eval` end to end: the committed predictions on `seg3d synth` scenes give
-//! pycocotools' figures (crates/seg3d-eval/tests/fixtures), a model run writes its predictions
-//! and figures, and bad inputs give their exit codes.
+//! pycocotools' figures and the Boundary AP and matched figures of the OpenCV + pycocotools
+//! reference (crates/seg3d-eval/tests/fixtures), a model run writes its predictions and
+//! figures, and bad inputs give their exit codes.
 
 use std::path::PathBuf;
 
@@ -42,6 +43,26 @@ fn eval_of_the_committed_predictions_gives_pycocotools_figures() {
             assert!((a - b).abs() <= 1e-3, "{key} {}: {a} vs pycocotools {b}", expected["stat_names"][k]);
         }
     }
+    // Boundary AP and the matched figure: the OpenCV + pycocotools reference
+    // (tests/reference/boundary_iou_reference.py).
+    let reference = json(&fixtures.join("boundary_expected.json"));
+    assert_eq!(ours["boundary"]["iou_type"], "boundary");
+    assert_eq!(ours["boundary_dilation_ratio"], 0.02);
+    for k in 0..12 {
+        let (a, b) =
+            (ours["boundary"]["stats"][k].as_f64().unwrap(), reference["boundary"]["stats"][k].as_f64().unwrap());
+        assert!((a - b).abs() <= 1e-3, "boundary {}: {a} vs reference {b}", reference["stat_names"][k]);
+    }
+    let (m, r) = (&ours["matched"], &reference["matched"]);
+    for key in ["objects", "matched_objects", "min_score", "min_mask_iou"] {
+        assert_eq!(m[key], r[key], "matched.{key}");
+    }
+    for key in ["mean_mask_iou_of_matched", "mean_boundary_iou_of_matched"] {
+        let (a, b) = (m[key].as_f64().unwrap(), r[key].as_f64().unwrap());
+        assert!((a - b).abs() <= 1e-3, "matched.{key}: {a} vs reference {b}");
+    }
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("boundary") && stdout.contains("matched (best same-class detection"), "{}", text(&o));
     // An existing report is refused.
     let o = seg3d(&[
         "eval",
@@ -81,11 +102,14 @@ fn eval_runs_a_model_and_writes_its_predictions() {
     // The seeded fixture model is untrained: whatever it finds, the files are well formed.
     assert!(json(&preds).is_array());
     let r = json(&report);
-    for key in ["segm", "bbox"] {
+    for key in ["segm", "bbox", "boundary"] {
         let stats = r[key]["stats"].as_array().unwrap();
         assert_eq!(stats.len(), 12);
         assert!(stats.iter().all(|v| (-1.0..=1.0).contains(&v.as_f64().unwrap())), "{key}: {stats:?}");
     }
+    let m = &r["matched"];
+    assert_eq!(m["objects"], r["ground_truth"]);
+    assert!(m["matched_objects"].as_u64().unwrap() <= m["objects"].as_u64().unwrap(), "{m}");
 }
 
 #[test]

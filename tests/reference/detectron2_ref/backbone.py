@@ -56,6 +56,30 @@ class BottleneckBlock(CNNBlockBase):
         return F.relu_(out)
 
 
+class BasicBlock(CNNBlockBase):
+    """resnet.py: BasicBlock (ResNet-18/34). Registration order shortcut, conv1, conv2; the
+    stride is on conv1 (3x3). forward: relu(conv1) -> conv2, += shortcut(x) (or x), relu."""
+
+    def __init__(self, in_channels, out_channels, *, stride=1, norm="BN"):
+        super().__init__(in_channels, out_channels, stride)
+        if in_channels != out_channels:
+            self.shortcut = Conv2d(in_channels, out_channels, kernel_size=1, stride=stride, bias=False,
+                                   norm=get_norm(norm, out_channels))
+        else:
+            self.shortcut = None
+        self.conv1 = Conv2d(in_channels, out_channels, kernel_size=3, stride=stride, padding=1, bias=False,
+                            norm=get_norm(norm, out_channels))
+        self.conv2 = Conv2d(out_channels, out_channels, kernel_size=3, stride=1, padding=1, bias=False,
+                            norm=get_norm(norm, out_channels))
+
+    def forward(self, x):
+        out = F.relu_(self.conv1(x))
+        out = self.conv2(out)
+        shortcut = self.shortcut(x) if self.shortcut is not None else x
+        out += shortcut
+        return F.relu_(out)
+
+
 class BasicStem(CNNBlockBase):
     """resnet.py: BasicStem: conv1 7x7/2 pad 3 (no bias) + norm, relu, max_pool 3x3/2 pad 1."""
 
@@ -124,33 +148,37 @@ class ResNet(nn.Module):
 
 
 def build_resnet_backbone(cfg, input_shape: ShapeSpec) -> ResNet:
-    """resnet.py: build_resnet_backbone (bottleneck depths only; no deform / dilation)."""
+    """resnet.py: build_resnet_backbone (no deform / dilation). Depth 18 / 34 use BasicBlock;
+    detectron2 asserts RES2_OUT_CHANNELS == 64 for them, which is relaxed here so that the
+    narrow ResNet-18 of training/train_pointrend.py can be built (everything else as
+    detectron2)."""
     R = cfg.MODEL.RESNETS
     norm = R.NORM
     stem = BasicStem(in_channels=input_shape.channels, out_channels=R.STEM_OUT_CHANNELS, norm=norm)
     depth = R.DEPTH
-    assert depth >= 50, "only bottleneck ResNets are needed here"
     num_groups = R.NUM_GROUPS
     bottleneck_channels = num_groups * R.WIDTH_PER_GROUP
     in_channels = R.STEM_OUT_CHANNELS
     out_channels = R.RES2_OUT_CHANNELS
-    num_blocks_per_stage = {50: [3, 4, 6, 3], 101: [3, 4, 23, 3], 152: [3, 8, 36, 3]}[depth]
+    num_blocks_per_stage = {18: [2, 2, 2, 2], 34: [3, 4, 6, 3], 50: [3, 4, 6, 3], 101: [3, 4, 23, 3],
+                            152: [3, 8, 36, 3]}[depth]
     assert R.RES5_DILATION == 1
     stages = []
     for idx, stage_idx in enumerate(range(2, 6)):
         first_stride = 1 if idx == 0 else 2
-        blocks = ResNet.make_stage(
-            BottleneckBlock,
-            num_blocks_per_stage[idx],
+        stage_kargs = dict(
+            num_blocks=num_blocks_per_stage[idx],
             stride_per_block=[first_stride] + [1] * (num_blocks_per_stage[idx] - 1),
             in_channels=in_channels,
             out_channels=out_channels,
-            bottleneck_channels=bottleneck_channels,
-            stride_in_1x1=R.STRIDE_IN_1X1,
-            dilation=1,
-            num_groups=num_groups,
             norm=norm,
         )
+        if depth in (18, 34):
+            stage_kargs["block_class"] = BasicBlock
+        else:
+            stage_kargs.update(block_class=BottleneckBlock, bottleneck_channels=bottleneck_channels,
+                               stride_in_1x1=R.STRIDE_IN_1X1, dilation=1, num_groups=num_groups)
+        blocks = ResNet.make_stage(**stage_kargs)
         in_channels = out_channels
         out_channels *= 2
         bottleneck_channels *= 2

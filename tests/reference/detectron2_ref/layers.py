@@ -65,6 +65,8 @@ def get_norm(norm: str, out_channels: int):
         return None
     if norm == "FrozenBN":
         return FrozenBatchNorm2d(out_channels)
+    if norm == "BN":
+        return nn.BatchNorm2d(out_channels)  # training (training/train_pointrend.py)
     raise NotImplementedError(norm)
 
 

@@ -121,7 +121,7 @@ class Instances:
 
 
 class ImageList:
-    """detectron2/structures/image_list.py: ImageList.from_tensors (single image path)."""
+    """detectron2/structures/image_list.py: ImageList.from_tensors."""
 
     def __init__(self, tensor: torch.Tensor, image_sizes: List[Tuple[int, int]]):
         self.tensor = tensor
@@ -145,9 +145,14 @@ class ImageList:
         if size_divisibility > 1:
             stride = size_divisibility
             max_size = (max_size + (stride - 1)).div(stride, rounding_mode="floor") * stride
-        assert len(tensors) == 1, "only the single-image path is implemented"
-        image_size = image_sizes[0]
-        u0 = int(max_size[-1]) - image_size[1]
-        u1 = int(max_size[-2]) - image_size[0]
-        batched_imgs = F.pad(tensors[0], [0, u0, 0, u1], value=pad_value).unsqueeze_(0)
+        if len(tensors) == 1:
+            image_size = image_sizes[0]
+            u0 = int(max_size[-1]) - image_size[1]
+            u1 = int(max_size[-2]) - image_size[0]
+            batched_imgs = F.pad(tensors[0], [0, u0, 0, u1], value=pad_value).unsqueeze_(0)
+        else:  # several images (training/train_pointrend.py): zero-padded batch
+            batch_shape = [len(tensors)] + list(tensors[0].shape[:-2]) + [int(max_size[0]), int(max_size[1])]
+            batched_imgs = tensors[0].new_full(batch_shape, pad_value)
+            for img, pad_img in zip(tensors, batched_imgs):
+                pad_img[..., : img.shape[-2], : img.shape[-1]].copy_(img)
         return ImageList(batched_imgs.contiguous(), image_sizes)
