@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use seg3d_eval::{CocoResult, DILATION_RATIO, Dataset, IouType, Mask, Matched, STAT_NAMES, Summary, evaluate, matched};
+use seg3d_eval::{CocoResult, Dataset, IouType, Mask, Matched, STAT_NAMES, Summary, evaluate, matched};
 use seg3d_model::Detection;
 use seg3d_synth::ObjectClass;
 use serde::Serialize;
@@ -84,8 +84,11 @@ pub struct EvalReport {
     pub matched: Matched,
 }
 
-/// Evaluates mask, box and boundary AP and the matched figure, and prints them.
-pub fn report(ds: &Dataset) -> EvalReport {
+/// Evaluates mask, box and boundary AP (boundaries at `dilation_ratio` of the image diagonal)
+/// and the matched figure, and prints them.
+pub fn report(ds: &mut Dataset, dilation_ratio: f64) -> EvalReport {
+    ds.set_dilation_ratio(dilation_ratio);
+    let ds = &*ds;
     let segm = evaluate(ds, IouType::Segm);
     let bbox = evaluate(ds, IouType::Bbox);
     let boundary = evaluate(ds, IouType::Boundary);
@@ -116,7 +119,7 @@ pub fn report(ds: &Dataset) -> EvalReport {
         segm,
         bbox,
         boundary,
-        boundary_dilation_ratio: DILATION_RATIO,
+        boundary_dilation_ratio: dilation_ratio,
         matched,
     }
 }

@@ -284,12 +284,21 @@ struct EvalArgs {
     /// Cap on the resized long side (with --weights).
     #[arg(long, value_name = "N")]
     max_size: Option<usize>,
+    /// PointRend subdivision steps (with --weights, PointRend models only; default the
+    /// model's). 0 keeps the point head's prediction on the coarse 7x7 grid.
+    #[arg(long, value_name = "N")]
+    subdivision_steps: Option<usize>,
+    /// Width of the boundary band of boundary AP and the matched boundary IoU, as a fraction of
+    /// the image diagonal (Cheng et al.'s 0.02 by default: 8 px at 320x240; smaller values look
+    /// at the outline alone).
+    #[arg(long, value_name = "X", default_value_t = seg3d_eval::DILATION_RATIO, value_parser = parse_dilation_ratio)]
+    boundary_dilation_ratio: f64,
     /// Also write the model's predictions as COCO results (with --weights).
     #[arg(long, value_name = "FILE", requires = "weights")]
     write_predictions: Option<PathBuf>,
     /// Write the figures as JSON: `segm`, `bbox` and `boundary` (mask, box and boundary AP:
     /// `stats` in the order of `stat_names`, `per_category` AP), `boundary_dilation_ratio`
-    /// (0.02) and `matched` (see above).
+    /// and `matched` (see above).
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
     /// Replace existing output files.
@@ -324,7 +333,8 @@ struct DemoArgs {
     /// Use this scene folder (as `seg3d synth` writes one) instead of generating a scene.
     #[arg(long, value_name = "DIR", conflicts_with_all = ["seed", "index", "size", "objects", "distance", "no_noise"])]
     scene: Option<PathBuf>,
-    /// Weights file (default: the shipped models/tv_synth_r18n.safetensors).
+    /// Weights file (default: the shipped PointRend model models/d2_synth_prn_r18n.safetensors;
+    /// the shipped plain Mask R-CNN is models/tv_synth_r18n.safetensors).
     #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
     /// Lift the ground-truth masks instead of the model's (no model runs).
@@ -363,6 +373,13 @@ enum FilterArg {
 enum FormatArg {
     Ply,
     Pcd,
+}
+
+fn parse_dilation_ratio(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v <= 1.0 => Ok(v),
+        _ => Err(format!("{s:?}: give a fraction of the image diagonal in (0, 1], e.g. 0.02")),
+    }
 }
 
 fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
@@ -775,7 +792,7 @@ fn eval(a: EvalArgs) -> Result<()> {
             score_thresh: a.score_thresh,
             classes: None,
             max_detections: None,
-            subdivision_steps: None,
+            subdivision_steps: a.subdivision_steps,
             min_size: a.min_size,
             max_size: a.max_size,
         };
@@ -802,7 +819,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         }
         ds.add_predictions(&results, weights).map_err(|e| Error::Input(e.to_string()))?;
     }
-    let report = seg3d::eval::report(&ds);
+    let report = seg3d::eval::report(&mut ds, a.boundary_dilation_ratio);
     if let Some(p) = &a.out {
         seg3d::eval::write_json(p, &report, a.force)?;
     }

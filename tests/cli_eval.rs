@@ -74,6 +74,40 @@ fn eval_of_the_committed_predictions_gives_pycocotools_figures() {
         report.to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+
+    // A 2 px band (--boundary-dilation-ratio 0.005): the reference's figures at that ratio.
+    let small = tmp.path().join("eval_small.json");
+    ok(&seg3d(&[
+        "eval",
+        "--scenes",
+        s,
+        "--predictions",
+        fixtures.join("predictions.json").to_str().unwrap(),
+        "--boundary-dilation-ratio",
+        "0.005",
+        "--out",
+        small.to_str().unwrap(),
+    ]));
+    let ours = json(&small);
+    let r = &reference["small_ratio"];
+    assert_eq!(ours["boundary_dilation_ratio"], r["dilation_ratio"]);
+    for k in 0..12 {
+        let (a, b) = (ours["boundary"]["stats"][k].as_f64().unwrap(), r["boundary"]["stats"][k].as_f64().unwrap());
+        assert!((a - b).abs() <= 1e-3, "boundary at 0.005 {}: {a} vs reference {b}", reference["stat_names"][k]);
+    }
+    assert_eq!(ours["matched"]["matched_objects"], r["matched"]["matched_objects"]);
+    for key in ["mean_mask_iou_of_matched", "mean_boundary_iou_of_matched"] {
+        let (a, b) = (ours["matched"][key].as_f64().unwrap(), r["matched"][key].as_f64().unwrap());
+        assert!((a - b).abs() <= 1e-3, "matched.{key} at 0.005: {a} vs reference {b}");
+    }
+    // Mask and box AP do not depend on the band.
+    assert_eq!(ours["segm"], json(&report)["segm"]);
+    for bad in ["0", "-0.1", "1.5", "two"] {
+        let flag = format!("--boundary-dilation-ratio={bad}");
+        let o = seg3d(&["eval", "--scenes", s, "--predictions", "x.json", &flag]);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {}", text(&o));
+        assert!(text(&o).contains("fraction of the image diagonal"), "{bad}: {}", text(&o));
+    }
 }
 
 #[test]

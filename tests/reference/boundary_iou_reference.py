@@ -37,6 +37,7 @@ opencv-python-headless==5.1.0.95`):
         crates/seg3d-eval/tests/fixtures
 """
 import contextlib
+import copy
 import io
 import json
 import os
@@ -52,6 +53,7 @@ from pycocotools.cocoeval import COCOeval
 CLASSES = ["box", "book", "cup", "bottle", "ball"]  # category id = position + 1
 STATS = ["AP", "AP50", "AP75", "APs", "APm", "APl", "AR1", "AR10", "AR100", "ARs", "ARm", "ARl"]
 DILATION_RATIO = 0.02
+SMALL_DILATION_RATIO = 0.005  # a 2 px band at 320x240 (seg3d eval --boundary-dilation-ratio)
 MIN_SCORE = 0.5
 MIN_MASK_IOU = 0.5
 
@@ -115,43 +117,14 @@ class BoundaryCOCOeval(COCOeval):
         return np.minimum(mask_ious, boundary_ious)
 
 
-def main(scenes_dir, fixtures_dir):
-    results = json.load(open(os.path.join(fixtures_dir, "predictions.json")))
-    images, gt_anns, gt_masks = [], [], {}
-    ann_id = 1
-    for name in sorted(os.listdir(scenes_dir)):
-        path = os.path.join(scenes_dir, name, "ground_truth.json")
-        if not os.path.isfile(path):
-            continue
-        gt = json.load(open(path))
-        labels = np.array(Image.open(os.path.join(scenes_dir, name, gt["files"]["labels"])))
-        h, w = labels.shape
-        image_id = gt["index"]
-        images.append({"id": image_id, "width": w, "height": h, "file_name": name})
-        for o in gt["objects"]:
-            m = (labels == o["id"]).astype(np.uint8)
-            assert int(m.sum()) == o["visible_px"]
-            x0, y0, x1, y1 = o["bbox_px"]
-            gt_anns.append({"id": ann_id, "image_id": image_id, "category_id": CLASSES.index(o["class"]) + 1,
-                            "segmentation": rle(m), "boundary": rle(mask_to_boundary(m)),
-                            "area": float(o["visible_px"]), "bbox": [float(x0), float(y0), float(x1 - x0), float(y1 - y0)],
-                            "iscrowd": 0})
-            gt_masks[ann_id] = m
-            ann_id += 1
-    # Sort images by id as seg3d-eval does (the scene folders are named by index anyway).
-    images.sort(key=lambda i: i["id"])
-
-    dets, dt_masks = [], []
-    for r in results:
-        h, w = r["segmentation"]["size"]
-        seg = mask_utils.frPyObjects(r["segmentation"], h, w)
-        m = mask_utils.decode(seg)
-        seg["counts"] = seg["counts"].decode("ascii")
-        dt_masks.append(m)
-        # No "bbox": loadRes then takes the area from the mask, as for segm (detectron2 drops it too).
-        dets.append({"image_id": r["image_id"], "category_id": r["category_id"], "score": r["score"],
-                     "segmentation": seg, "boundary": rle(mask_to_boundary(m))})
-
+def boundary_figures(images, gt_anns, results, dets, dt_masks, gt_masks, dilation_ratio):
+    """Boundary AP, per-class boundary AP and the matched figure with every boundary at
+    ``dilation_ratio``."""
+    gt_anns, dets = copy.deepcopy(gt_anns), copy.deepcopy(dets)  # loadRes adds fields to dets
+    for g in gt_anns:
+        g["boundary"] = rle(mask_to_boundary(gt_masks[g["id"]], dilation_ratio))
+    for d, m in zip(dets, dt_masks):
+        d["boundary"] = rle(mask_to_boundary(m, dilation_ratio))
     coco_gt = COCO()
     coco_gt.dataset = {"images": images, "annotations": gt_anns,
                        "categories": [{"id": i + 1, "name": n} for i, n in enumerate(CLASSES)]}
@@ -187,6 +160,54 @@ def main(scenes_dir, fixtures_dir):
     print(f"matched {len(matched_mask)} of {len(gt_anns)}: mean mask IoU {np.mean(matched_mask):.4f}, "
           f"mean boundary IoU {np.mean(matched_boundary):.4f}")
 
+    return ({"stats": [float(x) for x in ev.stats], "per_category_ap": per_cat},
+            {"min_score": MIN_SCORE, "min_mask_iou": MIN_MASK_IOU, "objects": len(gt_anns),
+             "matched_objects": len(matched_mask),
+             "mean_mask_iou_of_matched": float(np.mean(matched_mask)),
+             "mean_boundary_iou_of_matched": float(np.mean(matched_boundary))})
+
+
+def main(scenes_dir, fixtures_dir):
+    results = json.load(open(os.path.join(fixtures_dir, "predictions.json")))
+    images, gt_anns, gt_masks = [], [], {}
+    ann_id = 1
+    for name in sorted(os.listdir(scenes_dir)):
+        path = os.path.join(scenes_dir, name, "ground_truth.json")
+        if not os.path.isfile(path):
+            continue
+        gt = json.load(open(path))
+        labels = np.array(Image.open(os.path.join(scenes_dir, name, gt["files"]["labels"])))
+        h, w = labels.shape
+        image_id = gt["index"]
+        images.append({"id": image_id, "width": w, "height": h, "file_name": name})
+        for o in gt["objects"]:
+            m = (labels == o["id"]).astype(np.uint8)
+            assert int(m.sum()) == o["visible_px"]
+            x0, y0, x1, y1 = o["bbox_px"]
+            gt_anns.append({"id": ann_id, "image_id": image_id, "category_id": CLASSES.index(o["class"]) + 1,
+                            "segmentation": rle(m),
+                            "area": float(o["visible_px"]), "bbox": [float(x0), float(y0), float(x1 - x0), float(y1 - y0)],
+                            "iscrowd": 0})
+            gt_masks[ann_id] = m
+            ann_id += 1
+    # Sort images by id as seg3d-eval does (the scene folders are named by index anyway).
+    images.sort(key=lambda i: i["id"])
+
+    dets, dt_masks = [], []
+    for r in results:
+        h, w = r["segmentation"]["size"]
+        seg = mask_utils.frPyObjects(r["segmentation"], h, w)
+        m = mask_utils.decode(seg)
+        seg["counts"] = seg["counts"].decode("ascii")
+        dt_masks.append(m)
+        # No "bbox": loadRes then takes the area from the mask, as for segm (detectron2 drops it too).
+        dets.append({"image_id": r["image_id"], "category_id": r["category_id"], "score": r["score"],
+                     "segmentation": seg})
+
+    boundary, matched = boundary_figures(images, gt_anns, results, dets, dt_masks, gt_masks, DILATION_RATIO)
+    boundary_small, matched_small = boundary_figures(images, gt_anns, results, dets, dt_masks, gt_masks,
+                                                     SMALL_DILATION_RATIO)
+
     synthetic = []
     for w, h, (x0, y0, x1, y1) in SYNTHETIC:
         m = np.zeros((h, w), np.uint8)
@@ -200,11 +221,10 @@ def main(scenes_dir, fixtures_dir):
         "dilation_ratio": DILATION_RATIO,
         "images": len(images), "ground_truth": len(gt_anns), "predictions": len(results),
         "stat_names": STATS,
-        "boundary": {"stats": [float(x) for x in ev.stats], "per_category_ap": per_cat},
-        "matched": {"min_score": MIN_SCORE, "min_mask_iou": MIN_MASK_IOU, "objects": len(gt_anns),
-                    "matched_objects": len(matched_mask),
-                    "mean_mask_iou_of_matched": float(np.mean(matched_mask)),
-                    "mean_boundary_iou_of_matched": float(np.mean(matched_boundary))},
+        "boundary": boundary,
+        "matched": matched,
+        # seg3d eval --boundary-dilation-ratio 0.005 (2 px at 320x240)
+        "small_ratio": {"dilation_ratio": SMALL_DILATION_RATIO, "boundary": boundary_small, "matched": matched_small},
         "gt_boundary_px": [int(mask_to_boundary(gt_masks[g["id"]]).sum()) for g in gt_anns],
         "dt_boundary_px": [int(mask_to_boundary(m).sum()) for m in dt_masks],
         "synthetic": synthetic,

@@ -29,6 +29,8 @@ pub struct GroundTruthObject {
     pub bbox: [f64; 4],
     /// Visible mask.
     pub mask: Mask,
+    /// The boundary width as a fraction of the image diagonal ([`DILATION_RATIO`] unless set).
+    dilation_ratio: f64,
     /// Its boundary, made on first use.
     boundary: OnceLock<Mask>,
 }
@@ -36,13 +38,19 @@ pub struct GroundTruthObject {
 impl GroundTruthObject {
     /// A ground-truth object (its boundary is computed when first asked for).
     pub fn new(id: u64, category: u32, area: f64, bbox: [f64; 4], mask: Mask) -> GroundTruthObject {
-        GroundTruthObject { id, category, area, bbox, mask, boundary: OnceLock::new() }
+        GroundTruthObject { id, category, area, bbox, mask, dilation_ratio: DILATION_RATIO, boundary: OnceLock::new() }
     }
 
-    /// The mask's boundary at [`DILATION_RATIO`] ([`mask_to_boundary`]), computed once: the
-    /// boundary-iou-api's `ann["boundary"]`.
+    /// The mask's boundary at the object's dilation ratio ([`mask_to_boundary`]), computed
+    /// once: the boundary-iou-api's `ann["boundary"]`.
     pub fn boundary(&self) -> &Mask {
-        self.boundary.get_or_init(|| mask_to_boundary(&self.mask, DILATION_RATIO))
+        self.boundary.get_or_init(|| mask_to_boundary(&self.mask, self.dilation_ratio))
+    }
+
+    /// Uses another dilation ratio for the boundary from now on.
+    pub fn set_dilation_ratio(&mut self, dilation_ratio: f64) {
+        self.dilation_ratio = dilation_ratio;
+        self.boundary = OnceLock::new();
     }
 }
 
@@ -57,6 +65,8 @@ pub struct Detection {
     pub bbox: [f64; 4],
     /// The mask (needed for mask and boundary AP).
     pub mask: Option<Mask>,
+    /// The boundary width as a fraction of the image diagonal ([`DILATION_RATIO`] unless set).
+    dilation_ratio: f64,
     /// Its boundary, made on first use.
     boundary: OnceLock<Mask>,
 }
@@ -64,13 +74,20 @@ pub struct Detection {
 impl Detection {
     /// A detection (its mask's boundary is computed when first asked for).
     pub fn new(category: u32, score: f64, bbox: [f64; 4], mask: Option<Mask>) -> Detection {
-        Detection { category, score, bbox, mask, boundary: OnceLock::new() }
+        Detection { category, score, bbox, mask, dilation_ratio: DILATION_RATIO, boundary: OnceLock::new() }
     }
 
-    /// The mask's boundary at [`DILATION_RATIO`], computed once; `None` without a mask.
+    /// The mask's boundary at the detection's dilation ratio, computed once; `None` without a
+    /// mask.
     pub fn boundary(&self) -> Option<&Mask> {
         let m = self.mask.as_ref()?;
-        Some(self.boundary.get_or_init(|| mask_to_boundary(m, DILATION_RATIO)))
+        Some(self.boundary.get_or_init(|| mask_to_boundary(m, self.dilation_ratio)))
+    }
+
+    /// Uses another dilation ratio for the boundary from now on.
+    pub fn set_dilation_ratio(&mut self, dilation_ratio: f64) {
+        self.dilation_ratio = dilation_ratio;
+        self.boundary = OnceLock::new();
     }
 }
 
@@ -179,6 +196,16 @@ pub fn load_scenes(dir: &Path) -> Result<Dataset> {
 }
 
 impl Dataset {
+    /// Measures every boundary (ground truth and the predictions added so far) at this
+    /// dilation ratio instead of [`DILATION_RATIO`]: a smaller ratio looks at the outline
+    /// alone where, on small images, the standard band covers most of an object.
+    pub fn set_dilation_ratio(&mut self, dilation_ratio: f64) {
+        for img in &mut self.images {
+            img.gts.iter_mut().for_each(|g| g.set_dilation_ratio(dilation_ratio));
+            img.dts.iter_mut().for_each(|d| d.set_dilation_ratio(dilation_ratio));
+        }
+    }
+
     /// Adds predictions; each must name a known image and category and carry a mask of the
     /// image's size.
     pub fn add_predictions(&mut self, results: &[CocoResult], source: &Path) -> Result<()> {
