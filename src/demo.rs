@@ -21,10 +21,12 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 
-/// The model `seg3d demo` runs by default: `models/tv_synth_r18n.safetensors` of this
-/// checkout (trained by `training/train_maskrcnn.py`, see README "Run it").
+/// The model `seg3d demo` runs by default: the PointRend model
+/// `models/d2_synth_prn_r18n.safetensors` of this checkout (trained by
+/// `training/train_pointrend.py`, see README "Run it"). The plain Mask R-CNN trained on the
+/// same scenes is `models/tv_synth_r18n.safetensors` (`--weights`).
 pub fn shipped_model() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join("tv_synth_r18n.safetensors")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join("d2_synth_prn_r18n.safetensors")
 }
 
 /// Smallest mask IoU at which a detection is matched to a ground-truth object.

@@ -422,7 +422,7 @@ fn force_replaces_a_previous_run_without_stale_files() {
 }
 
 /// `seg3d demo` on a fresh output folder: generates its scene (seed 7, scene 6) with
-/// seg3d-synth, runs the shipped model, writes every file `run` writes plus demo.json, and
+/// seg3d-synth, runs the shipped PointRend model, writes every file `run` writes plus demo.json, and
 /// prints one table row per ground-truth object with its true size from ground_truth.json.
 #[test]
 fn demo_generates_a_scene_runs_the_shipped_model_and_prints_true_sizes() {
@@ -436,7 +436,7 @@ fn demo_generates_a_scene_runs_the_shipped_model_and_prints_true_sizes() {
         assert!(scene.join(f).is_file(), "{f} missing from {}", scene.display());
     }
     let report = check_run_outputs(&out, (320, 240));
-    assert!(report["weights"].as_str().unwrap().ends_with("models/tv_synth_r18n.safetensors"));
+    assert!(report["weights"].as_str().unwrap().ends_with("models/d2_synth_prn_r18n.safetensors"));
     let gt = json(&scene.join("ground_truth.json"));
     let demo = json(&out.join("demo.json"));
     let objects = gt["objects"].as_array().unwrap();

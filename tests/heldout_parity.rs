@@ -1,9 +1,11 @@
-//! The shipped model (models/tv_synth_r18n.safetensors, trained by training/train_maskrcnn.py)
-//! run by seg3d gives PyTorch's detections on a held-out scene: the scene `seg3d demo` runs by
-//! default (seed 7, scene 6, 320x240, 1-3 m, noise; the training scenes are seed 1000),
-//! regenerated here with seg3d-synth. The reference (tests/fixtures/tv_synth_r18n_heldout.safetensors)
-//! is torchvision 0.29.2's output for the same weights and image, written by
-//! training/heldout_fixture.py.
+//! The shipped models run by seg3d give PyTorch's detections on a held-out scene: the scene
+//! `seg3d demo` runs by default (seed 7, scene 6, 320x240, 1-3 m, noise; the training scenes are
+//! seed 1000), regenerated here with seg3d-synth. The models are models/tv_synth_r18n.safetensors
+//! (torchvision Mask R-CNN, trained by training/train_maskrcnn.py) and
+//! models/d2_synth_prn_r18n.safetensors (detectron2 PointRend, trained by
+//! training/train_pointrend.py). The references (tests/fixtures/MODEL_heldout.safetensors) are
+//! torchvision 0.29.2's output and the detectron2 reference's (tests/reference/detectron2_ref)
+//! for the same weights and image, written by training/heldout_fixture.py.
 //!
 //! Tolerances are those of the other parity tests (tests/torchvision_parity.rs): the same number
 //! of detections, each reference detection matched by one of ours with the same label, box IoU
@@ -36,8 +38,17 @@ fn heldout_scene() -> (usize, usize, Vec<u8>) {
 }
 
 #[test]
-fn shipped_model_matches_pytorch_on_a_heldout_scene() {
-    let fx = Fixture::open("tv_synth_r18n_heldout.safetensors");
+fn shipped_mask_rcnn_matches_pytorch_on_a_heldout_scene() {
+    matches_pytorch_on_the_heldout_scene("tv_synth_r18n");
+}
+
+#[test]
+fn shipped_point_rend_matches_pytorch_on_a_heldout_scene() {
+    matches_pytorch_on_the_heldout_scene("d2_synth_prn_r18n");
+}
+
+fn matches_pytorch_on_the_heldout_scene(name: &str) {
+    let fx = Fixture::open(&format!("{name}_heldout.safetensors"));
     let (w, h, pixels) = heldout_scene();
     // The scene is the one PyTorch saw.
     assert_eq!(fx.usizes("input.size"), vec![h, w]);
@@ -47,7 +58,7 @@ fn shipped_model_matches_pytorch_on_a_heldout_scene() {
         assert_eq!(pixels[*i] as usize, v, "pixel byte {i} differs from the fixture's");
     }
 
-    let weights = common::repo_root().join("models").join("tv_synth_r18n.safetensors");
+    let weights = common::repo_root().join("models").join(format!("{name}.safetensors"));
     let model = MaskRcnn::load(&weights, &device("flex")).expect("the shipped model loads");
     let dets = model.detect(RgbImage::new(w, h, &pixels).unwrap()).unwrap();
     let raw: Vec<RawDetection> =
@@ -75,7 +86,7 @@ fn shipped_model_matches_pytorch_on_a_heldout_scene() {
         assert!(miou >= 0.99, "mask {i} ({}): IoU {miou} < 0.99", dets[j].class_name);
     }
     eprintln!(
-        "tv_synth_r18n on the held-out scene: {} detections, worst box IoU {iou:.6}, worst score diff {ds:.2e}, \
+        "{name} on the held-out scene: {} detections, worst box IoU {iou:.6}, worst score diff {ds:.2e}, \
          worst mask IoU {worst_mask_iou:.5}",
         dets.len()
     );

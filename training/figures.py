@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The note's figures for the shipped model: mask and box AP, and size errors, on held-out scenes.
+"""The note's figures for the shipped models: mask, box and boundary AP, and size errors, on held-out scenes.
 
 Run from the repository root after `cargo build --workspace --all-targets` (plain python3, no
 packages; it only runs the seg3d binary and reads the JSON it writes):
@@ -10,10 +10,14 @@ If --scenes does not exist it is generated first: `seg3d synth --seed 2000 --cou
 --size 320x240 --distance 1 3 --noise` (the training scenes are seed 1000, the demo's scene
 seed 7). Then:
 
-* `seg3d eval --weights models/tv_synth_r18n.safetensors` on all scenes: COCO mask and box AP
-  (at the model's own score threshold, 0.05, as COCO evaluation wants every detection);
+* `seg3d eval --weights W` on all scenes for each model (default: the shipped Mask R-CNN
+  models/tv_synth_r18n.safetensors and PointRend models/d2_synth_prn_r18n.safetensors; the
+  PointRend model also with `--subdivision-steps 0` and `2`): COCO mask, box and boundary AP
+  (at the model's own score threshold, 0.05, as COCO evaluation wants every detection) and the
+  matched objects' mean mask and boundary IoU, with the standard boundary band (0.02 of the
+  diagonal, 8 px) and again with a 2 px band (`--boundary-dilation-ratio 0.005`);
 * `seg3d demo --scene S --out W --force` for every scene, with the true masks
-  (`--true-masks`) and with the model's (score >= 0.5, matched to the ground truth by mask
+  (`--true-masks`) and with each model's (score >= 0.5, matched to the ground truth by mask
   IoU >= 0.5), each with the robust filter (`--filter mad`, the default: median +- max(8 MAD,
   2 cm)) and the mean band (`--filter mean-band`, mean +- 0.3 m), everything else at
   seg3d run's defaults (erode 2 px, fill holes); and the robust filter with a 1 px erosion
@@ -64,7 +68,9 @@ def main() -> int:
     ap.add_argument("--bin", type=Path, default=default_bin())
     ap.add_argument("--scenes", type=Path, required=True)
     ap.add_argument("--work", type=Path, required=True, help="scratch folder (demo outputs)")
-    ap.add_argument("--weights", type=Path, default=REPO / "models" / "tv_synth_r18n.safetensors")
+    ap.add_argument("--weights", type=Path, nargs="+",
+                    default=[REPO / "models" / "tv_synth_r18n.safetensors",
+                             REPO / "models" / "d2_synth_prn_r18n.safetensors"])
     ap.add_argument("--count", type=int, default=100)
     args = ap.parse_args()
     seg3d = str(args.bin)
@@ -74,22 +80,40 @@ def main() -> int:
     args.work.mkdir(parents=True, exist_ok=True)
     scenes = sorted(p for p in args.scenes.iterdir() if (p / "ground_truth.json").exists())
 
-    eval_json = args.work / "eval.json"
-    eval_out = run([seg3d, "eval", "--scenes", str(args.scenes), "--weights", str(args.weights),
-                    "--out", str(eval_json), "--force"])
-    ev = json.loads(eval_json.read_text())
-    print(f"{len(scenes)} held-out scenes, {ev['ground_truth']} objects, {ev['predictions']} predictions (score >= 0.05)")
-    print(f"mask AP {ev['segm']['stats'][0]:.3f} (AP50 {ev['segm']['stats'][1]:.3f}, AP75 {ev['segm']['stats'][2]:.3f}); "
-          f"box AP {ev['bbox']['stats'][0]:.3f} (AP50 {ev['bbox']['stats'][1]:.3f}, AP75 {ev['bbox']['stats'][2]:.3f})")
-    print(eval_out)
+    def evaluate(weights: Path, tag: str, extra: list[str]) -> dict:
+        out = args.work / f"eval_{tag}.json"
+        run([seg3d, "eval", "--scenes", str(args.scenes), "--weights", str(weights), "--out", str(out),
+             "--force", *extra])
+        return json.loads(out.read_text())
 
-    configs = [("true masks", ["--true-masks"]), ("model masks", [])]
+    print(f"{'model':<34} {'mask AP':>8} {'AP50':>6} {'AP75':>6} {'box AP':>7} "
+          f"{'bnd AP':>7} {'bnd AP 2px':>10} {'matched':>8} {'mask IoU':>8} {'bnd IoU':>8} {'2px IoU':>8}")
+    for weights in args.weights:
+        variants = [("", [])]
+        if "prn" in weights.stem:
+            variants += [(" steps 0 (7x7)", ["--subdivision-steps", "0"]),
+                         (" steps 2 (56x56)", ["--subdivision-steps", "2"])]
+        for label, extra in variants:
+            tag = weights.stem + label.replace(" ", "_")
+            ev = evaluate(weights, tag, extra)
+            ev2 = evaluate(weights, tag + "_2px", extra + ["--boundary-dilation-ratio", "0.005"])
+            m, m2 = ev["matched"], ev2["matched"]
+            print(f"{weights.stem + label:<34} {ev['segm']['stats'][0]:>8.3f} {ev['segm']['stats'][1]:>6.3f} "
+                  f"{ev['segm']['stats'][2]:>6.3f} {ev['bbox']['stats'][0]:>7.3f} {ev['boundary']['stats'][0]:>7.3f} "
+                  f"{ev2['boundary']['stats'][0]:>10.3f} {m['matched_objects']:>4}/{m['objects']:<3} "
+                  f"{m['mean_mask_iou_of_matched']:>8.4f} {m['mean_boundary_iou_of_matched']:>8.4f} "
+                  f"{m2['mean_boundary_iou_of_matched']:>8.4f}", flush=True)
+    print(f"({len(scenes)} held-out scenes; every detection at score >= 0.05 for AP; matched: score >= 0.5, "
+          "same class, mask IoU >= 0.5; bnd = boundary at 0.02 of the diagonal (8 px), 2px = at 0.005)")
+
+    configs = [("true masks", ["--true-masks"])]
+    configs += [(w.stem, ["--weights", str(w)]) for w in args.weights]
     filters = [
         ("mad (robust)", ["--filter", "mad"]),
         ("mean-band", ["--filter", "mean-band"]),
         ("mad, erode 1", ["--filter", "mad", "--erode", "1"]),
     ]
-    print(f"{'masks':<12} {'filter':<13} {'objects':>9}  "
+    print(f"{'masks':<18} {'filter':<13} {'objects':>9}  "
           f"{'W,H mm p50/p90':>15} {'W,H px p50/p90':>15}  {'D mm p50/p90':>14} {'D px p50/p90':>14}  "
           f"{'all mm p50/p90':>15} {'all px p50/p90':>15}")
     for mname, margs in configs:
@@ -115,7 +139,7 @@ def main() -> int:
             def f(xs, nd):
                 return f"{quantile(xs, 0.5):.{nd}f}/{quantile(xs, 0.9):.{nd}f}"
 
-            print(f"{mname:<12} {fname:<13} {matched:>4}/{total:<4}  "
+            print(f"{mname:<18} {fname:<13} {matched:>4}/{total:<4}  "
                   f"{f(wh_mm, 1):>15} {f(wh_px, 2):>15}  {f(d_mm, 1):>14} {f(d_px, 2):>14}  "
                   f"{f(all_mm, 1):>15} {f(all_px, 2):>15}", flush=True)
     return 0

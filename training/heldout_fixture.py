@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""PyTorch's detections of the shipped model on a held-out scene: tests/fixtures/tv_synth_r18n_heldout.safetensors.
+"""PyTorch's detections of a shipped model on a held-out scene: tests/fixtures/MODEL_heldout.safetensors.
 
 Run from the repository root with the reference venv, on the scene `seg3d demo` runs by
 default (seed 7, scene 6; the training scenes are seed 1000):
@@ -7,10 +7,14 @@ default (seed 7, scene 6; the training scenes are seed 1000):
     ./target/debug/seg3d synth --out /tmp/heldout --seed 7 --first 6 --count 1 \
         --size 320x240 --distance 1 3 --noise
     /root/venvs/seg3d-ref/bin/python training/heldout_fixture.py --scene /tmp/heldout/scene_0006
+    /root/venvs/seg3d-ref/bin/python training/heldout_fixture.py --scene /tmp/heldout/scene_0006 \
+        --model d2_synth_prn_r18n
 
-The model is torchvision's MaskRCNN built as training/train_maskrcnn.py builds it (with
-FrozenBatchNorm2d) and loaded from models/tv_synth_r18n.safetensors; it runs at the config's
-own thresholds (score 0.05, 100 detections). The fixture holds every detection (``det.boxes``
+tv_synth_r18n is torchvision's MaskRCNN built as training/train_maskrcnn.py builds it (with
+FrozenBatchNorm2d); d2_synth_prn_r18n is the detectron2 reference's PointRend
+(tests/reference/detectron2_ref) built as training/train_pointrend.py exports it, run by its
+DefaultPredictor. Each is loaded from models/MODEL.safetensors and runs at the config's own
+thresholds (score 0.05, 100 detections). The fixture holds every detection (``det.boxes``
 [D, 4] original-image pixels, ``det.scores``, ``det.labels``, ``det.mask_area``) and every
 binary mask (``det.masks_bits``: numpy ``packbits`` rows of the H*W pasted mask > 0.5), and the
 colour image's byte sum and a sample of its pixels (``input.*``, so the test can check that
@@ -29,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torchvision
+from PIL import Image
 from safetensors import safe_open
 from safetensors.numpy import save_file
 
@@ -37,36 +42,66 @@ sys.path.insert(0, str(REPO / "training"))
 sys.path.insert(0, str(REPO / "tests" / "reference"))
 import torchvision_reference as tvref  # noqa: E402
 import train_maskrcnn as tm  # noqa: E402
+import train_pointrend as tp  # noqa: E402
+import detectron2_ref as d2  # noqa: E402
 from torchvision.ops import FrozenBatchNorm2d, box_iou  # noqa: E402
 
 
-def load_model(path: Path):
-    model = tm.build(tm.SPEC, FrozenBatchNorm2d)
+MODELS = ("tv_synth_r18n", "d2_synth_prn_r18n")
+
+
+def read_weights(path: Path):
     sd = {}
     with safe_open(str(path), framework="pt") as f:
         cfg = json.loads(f.metadata()["seg3d_config"])
         for k in f.keys():
             sd[k] = f.get_tensor(k)
+    return sd, cfg
+
+
+def tv_detections(path: Path, scene: Path):
+    """(config, boxes, scores, labels, binary masks [D, H, W], RGB uint8 pixels) of tv_synth_r18n."""
+    model = tm.build(tm.SPEC, FrozenBatchNorm2d)
+    sd, cfg = read_weights(path)
     model.load_state_dict(sd, strict=True)
     model.eval()
     assert cfg == tvref.model_config("tv_synth_r18n", tm.SPEC, model), "config and model disagree"
-    return model, cfg
+    image = tvref.load_image(scene / "color.png")
+    with torch.no_grad():
+        out = model([image])[0]
+    pixels = (image * 255).round().to(torch.uint8).permute(1, 2, 0)
+    return cfg, out["boxes"], out["scores"], out["labels"], out["masks"][:, 0] > 0.5, pixels
+
+
+def d2_detections(path: Path, scene: Path):
+    """The same for d2_synth_prn_r18n (detectron2 labels: 0-based foreground classes)."""
+    fcfg = tp.model_cfg("FrozenBN")
+    model = d2.build_model(fcfg)
+    sd, cfg = read_weights(path)
+    model.load_state_dict(sd, strict=True)
+    model.eval()
+    assert cfg == tp.seg3d_config(fcfg), "config and model disagree"
+    rgb = np.asarray(Image.open(scene / "color.png").convert("RGB"))
+    out = d2.DefaultPredictor(fcfg, model)(rgb[:, :, ::-1].copy())["instances"]
+    return (cfg, out.pred_boxes.tensor, out.scores, out.pred_classes, out.pred_masks.bool(),
+            torch.from_numpy(rgb.copy()))
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scene", type=Path, required=True)
-    ap.add_argument("--weights", type=Path, default=REPO / "models" / "tv_synth_r18n.safetensors")
-    ap.add_argument("--out", type=Path, default=REPO / "tests" / "fixtures" / "tv_synth_r18n_heldout.safetensors")
+    ap.add_argument("--model", choices=MODELS, default=MODELS[0])
+    ap.add_argument("--weights", type=Path, help="default models/MODEL.safetensors")
+    ap.add_argument("--out", type=Path, help="default tests/fixtures/MODEL_heldout.safetensors")
     args = ap.parse_args()
+    weights = args.weights or REPO / "models" / f"{args.model}.safetensors"
+    args.out = args.out or REPO / "tests" / "fixtures" / f"{args.model}_heldout.safetensors"
     tvref.set_determinism()
-    model, cfg = load_model(args.weights)
-    image = tvref.load_image(args.scene / "color.png")
-    with torch.no_grad():
-        out = model([image])[0]
-    masks = out["masks"][:, 0] > 0.5
+    run = tv_detections if args.model == "tv_synth_r18n" else d2_detections
+    cfg, boxes, scores, labels, masks, pixels = run(weights, args.scene)
+    out = {"boxes": boxes, "scores": scores, "labels": labels}
     D, H, W = masks.shape
-    pixels = (image * 255).round().to(torch.uint8).permute(1, 2, 0).reshape(-1).numpy()
+    pixels = pixels.reshape(-1).numpy()
     idx = np.sort(np.random.default_rng(0).choice(pixels.size, 2048, replace=False)).astype(np.int64)
     d = {
         "det.boxes": out["boxes"].numpy().astype(np.float32).reshape(D, 4),
@@ -83,7 +118,7 @@ def main() -> int:
     }
     gt = json.loads((args.scene / "ground_truth.json").read_text())
     meta = {
-        "model": "tv_synth_r18n",
+        "model": args.model,
         "scene": {"seed": gt["seed"], "index": gt["index"], "size": [W, H], "distance": [1, 3], "noise": True},
         "torch": torch.__version__,
         "torchvision": torchvision.__version__,
