@@ -26,14 +26,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
-import torchvision
 from PIL import Image
 from safetensors.torch import save_file
 from torch import nn
@@ -49,6 +46,9 @@ from torchvision.ops.feature_pyramid_network import LastLevelMaxPool
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "reference"))
 import torchvision_reference as tvref  # noqa: E402  (NarrowResNet, block_class, model_config)
+
+sys.path.insert(0, str(REPO / "training"))
+import schedule  # noqa: E402  (determinism, log, scenes, the training loop)
 
 CLASS_NAMES = ["__background__", "box", "book", "cup", "bottle", "ball"]
 SPEC = dict(
@@ -157,78 +157,26 @@ def main() -> int:
     ap.add_argument("--log", type=Path, default=None, help="training log (default OUT with .log)")
     args = ap.parse_args()
 
-    torch.use_deterministic_algorithms(True)
-    torch.set_num_threads(1)
-    torch.set_num_interop_threads(1)
-    torch.manual_seed(args.seed)
+    schedule.deterministic(args.seed)
     rng = np.random.default_rng(args.seed)
-
-    log_path = args.log or args.out.with_suffix(".log")
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    logf = log_path.open("w")
-
-    def log(msg: str) -> None:
-        print(msg, flush=True)
-        logf.write(msg + "\n")
-        logf.flush()
-
-    scenes = sorted(p for p in args.data.iterdir() if (p / "ground_truth.json").exists())
-    synth = json.loads((args.data / "synth.json").read_text()) if (args.data / "synth.json").exists() else None
-    t0 = time.time()
-    data = [load_scene(p) for p in scenes]
-    data = [d for d in data if len(d[1][1]) > 0]
-    n_obj = sum(len(d[1][1]) for d in data)
-    log(f"torch {torch.__version__} torchvision {torchvision.__version__}, 1 thread, seed {args.seed}")
-    log(f"data {args.data}: {len(data)} scenes, {n_obj} objects, loaded in {time.time() - t0:.1f} s")
-    if synth is not None:
-        log(f"synth options: {json.dumps({k: v for k, v in synth.items() if k != 'scenes'}, sort_keys=True)}")
+    log = schedule.open_log(args.log or args.out.with_suffix(".log"))
+    data = schedule.load_scenes(args.data, load_scene, args.seed, log)
     log(f"spec {json.dumps(SPEC)} anchors {[s[0] for s in ANCHOR_SIZES]}")
     log(f"schedule: {args.iters} iterations, batch {args.batch}, AdamW lr {args.lr} wd 1e-4, "
         "warmup 100, cosine to 0, horizontal flips p=0.5")
 
     model = build(SPEC, nn.BatchNorm2d)
-    model.train()
     n_params = sum(p.numel() for p in model.parameters())
     log(f"parameters: {n_params}")
-    params = [p for p in model.parameters() if p.requires_grad]
-    opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=1e-4)
 
-    def lr_at(it: int) -> float:
-        if it < 100:
-            return args.lr * (0.1 + 0.9 * it / 100)
-        return args.lr * 0.5 * (1 + math.cos(math.pi * (it - 100) / max(1, args.iters - 100)))
+    def make_batch(scenes, flips):
+        return [to_sample(*d, bool(f)) for d, f in zip(scenes, flips)]
 
-    order = np.array([], dtype=np.int64)
-    pos = 0
-    t0 = time.time()
-    run = {}
-    for it in range(args.iters):
-        if pos + args.batch > len(order):
-            order = rng.permutation(len(data))
-            pos = 0
-        idx = order[pos : pos + args.batch]
-        pos += args.batch
-        flips = rng.random(args.batch) < 0.5
-        batch = [to_sample(*data[i], bool(f)) for i, f in zip(idx, flips)]
-        for g in opt.param_groups:
-            g["lr"] = lr_at(it)
-        losses = model([b[0] for b in batch], [b[1] for b in batch])
-        loss = sum(losses.values())
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(params, 10.0)
-        opt.step()
-        for k, v in losses.items():
-            run[k] = run.get(k, 0.0) + float(v.detach())
-        run["n"] = run.get("n", 0) + 1
-        if (it + 1) % 25 == 0 or it == 0:
-            n = run.pop("n")
-            parts = " ".join(f"{k.removeprefix('loss_')} {v / n:.4f}" for k, v in sorted(run.items()))
-            log(f"iter {it + 1:5d}  lr {lr_at(it):.2e}  loss {sum(run.values()) / n:.4f}  ({parts})  "
-                f"{time.time() - t0:7.1f} s")
-            run = {}
+    def losses_of(batch):
+        return model([b[0] for b in batch], [b[1] for b in batch])
 
-    log(f"training time {time.time() - t0:.1f} s")
+    schedule.train(model, data, make_batch, losses_of, iters=args.iters, batch=args.batch, lr=args.lr, rng=rng,
+                   log=log)
     model.eval()
     frozen, cfg = frozen_export(model)
     sd = {k: v.detach().float().contiguous().clone() for k, v in frozen.state_dict().items()}

@@ -32,14 +32,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
-import torchvision
 from safetensors.torch import save_file
 from torch import nn
 
@@ -48,6 +45,7 @@ sys.path.insert(0, str(REPO / "training"))
 sys.path.insert(0, str(REPO / "tests" / "reference"))
 import detectron2_ref as d2  # noqa: E402
 import d2_reference as d2ref  # noqa: E402  (seg3d_config)
+import schedule  # noqa: E402  (determinism, log, scenes, the training loop: as train_maskrcnn.py)
 import train_maskrcnn as tm  # noqa: E402  (load_scene, to_sample: the same data as the Mask R-CNN)
 from detectron2_ref.structures import Boxes, Instances  # noqa: E402
 from detectron2_training import init_like_detectron2, training_losses  # noqa: E402
@@ -137,32 +135,11 @@ def main() -> int:
     if args.out.exists() and not args.force:
         sys.exit(f"{args.out} exists: pass --force to replace it")
 
-    torch.use_deterministic_algorithms(True)
-    torch.set_num_threads(1)
-    torch.set_num_interop_threads(1)
-    torch.manual_seed(args.seed)
+    schedule.deterministic(args.seed)
     rng = np.random.default_rng(args.seed)
     gen = torch.Generator().manual_seed(args.seed)
-
-    log_path = args.log or args.out.with_suffix(".log")
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    logf = log_path.open("w")
-
-    def log(msg: str) -> None:
-        print(msg, flush=True)
-        logf.write(msg + "\n")
-        logf.flush()
-
-    scenes = sorted(p for p in args.data.iterdir() if (p / "ground_truth.json").exists())
-    synth = json.loads((args.data / "synth.json").read_text()) if (args.data / "synth.json").exists() else None
-    t0 = time.time()
-    data = [tm.load_scene(p) for p in scenes]
-    data = [d for d in data if len(d[1][1]) > 0]
-    n_obj = sum(len(d[1][1]) for d in data)
-    log(f"torch {torch.__version__} torchvision {torchvision.__version__}, 1 thread, seed {args.seed}")
-    log(f"data {args.data}: {len(data)} scenes, {n_obj} objects, loaded in {time.time() - t0:.1f} s")
-    if synth is not None:
-        log(f"synth options: {json.dumps({k: v for k, v in synth.items() if k != 'scenes'}, sort_keys=True)}")
+    log = schedule.open_log(args.log or args.out.with_suffix(".log"))
+    data = schedule.load_scenes(args.data, tm.load_scene, args.seed, log)
     cfg = model_cfg("BN")
     log(f"config {json.dumps(seg3d_config(cfg), sort_keys=True)}")
     log(f"training settings {json.dumps(SETTINGS, sort_keys=True)}")
@@ -171,51 +148,14 @@ def main() -> int:
 
     model = d2.build_model(cfg)
     init_like_detectron2(model)
-    model.train()
     n_params = sum(p.numel() for p in model.parameters())
     log(f"parameters: {n_params}")
-    params = [p for p in model.parameters() if p.requires_grad]
-    opt = torch.optim.AdamW(params, lr=args.lr, weight_decay=1e-4)
 
-    def lr_at(it: int) -> float:
-        if it < 100:
-            return args.lr * (0.1 + 0.9 * it / 100)
-        return args.lr * 0.5 * (1 + math.cos(math.pi * (it - 100) / max(1, args.iters - 100)))
+    def make_batch(scenes, flips):
+        return [to_input(*d, bool(f)) for d, f in zip(scenes, flips)]
 
-    order = np.array([], dtype=np.int64)
-    pos = 0
-    t0 = time.time()
-    run = {}
-    for it in range(args.iters):
-        if pos + args.batch > len(order):
-            order = rng.permutation(len(data))
-            pos = 0
-        idx = order[pos : pos + args.batch]
-        pos += args.batch
-        flips = rng.random(args.batch) < 0.5
-        batch = [to_input(*data[i], bool(f)) for i, f in zip(idx, flips)]
-        for g in opt.param_groups:
-            g["lr"] = lr_at(it)
-        losses = training_losses(model, batch, SETTINGS, gen)
-        loss = sum(losses.values())
-        if not torch.isfinite(loss):
-            log(f"iter {it + 1}: non-finite loss {({k: float(v) for k, v in losses.items()})}")
-            return 1
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(params, 10.0)
-        opt.step()
-        for k, v in losses.items():
-            run[k] = run.get(k, 0.0) + float(v.detach())
-        run["n"] = run.get("n", 0) + 1
-        if (it + 1) % 25 == 0 or it == 0:
-            n = run.pop("n")
-            parts = " ".join(f"{k.removeprefix('loss_')} {v / n:.4f}" for k, v in sorted(run.items()))
-            log(f"iter {it + 1:5d}  lr {lr_at(it):.2e}  loss {sum(run.values()) / n:.4f}  ({parts})  "
-                f"{time.time() - t0:7.1f} s")
-            run = {}
-
-    log(f"training time {time.time() - t0:.1f} s")
+    schedule.train(model, data, make_batch, lambda batch: training_losses(model, batch, SETTINGS, gen),
+                   iters=args.iters, batch=args.batch, lr=args.lr, rng=rng, log=log)
     model.eval()
     frozen, fcfg = export(model)
     sd = {k: v.detach().float().contiguous().clone() for k, v in frozen.state_dict().items()}
