@@ -9,8 +9,10 @@ norm clipped at 10, and the running mean of every loss logged every 25 iteration
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Callable, Dict, List
@@ -18,6 +20,23 @@ from typing import Callable, Dict, List
 import numpy as np
 import torch
 import torchvision
+
+
+def parse_args(description: str) -> argparse.Namespace:
+    """The scripts' options; an existing output file is refused without --force."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--data", type=Path, required=True, help="folder of `seg3d synth` scenes")
+    ap.add_argument("--out", type=Path, required=True, help="output safetensors file")
+    ap.add_argument("--iters", type=int, default=2000)
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=2e-3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--log", type=Path, default=None, help="training log (default OUT with .log)")
+    ap.add_argument("--force", action="store_true", help="replace an existing output file (and its log)")
+    args = ap.parse_args()
+    if args.out.exists() and not args.force:
+        sys.exit(f"{args.out} exists: pass --force to replace it")
+    return args
 
 
 def deterministic(seed: int) -> None:

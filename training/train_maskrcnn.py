@@ -5,7 +5,7 @@ Run from the repository root with the reference venv (tests/reference/README.md)
 
     ./target/debug/seg3d synth --out /root/.cache/seg3d-train --seed 1000 --count 600 \
         --size 320x240 --distance 1 3 --noise
-    /root/venvs/seg3d-ref/bin/python training/train_maskrcnn.py --data /root/.cache/seg3d-train \
+    /root/venvs/seg3d-ref/bin/python training/train_maskrcnn.py --data /root/.cache/seg3d-train --force \
         --out models/tv_synth_r18n.safetensors
 
 The model is torchvision's own ``MaskRCNN`` built from the same modules as the parity
@@ -24,7 +24,6 @@ sampling and flips; the schedule is a fixed number of iterations (not a time bud
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -147,15 +146,7 @@ def frozen_export(model: MaskRCNN) -> tuple[MaskRCNN, dict]:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--data", type=Path, required=True, help="folder of `seg3d synth` scenes")
-    ap.add_argument("--out", type=Path, required=True, help="output safetensors file")
-    ap.add_argument("--iters", type=int, default=2000)
-    ap.add_argument("--batch", type=int, default=4)
-    ap.add_argument("--lr", type=float, default=2e-3)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--log", type=Path, default=None, help="training log (default OUT with .log)")
-    args = ap.parse_args()
+    args = schedule.parse_args(__doc__.split("\n")[0])
 
     schedule.deterministic(args.seed)
     rng = np.random.default_rng(args.seed)

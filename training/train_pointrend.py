@@ -6,7 +6,7 @@ same scenes as training/train_maskrcnn.py:
 
     ./target/debug/seg3d synth --out /root/.cache/seg3d-train --seed 1000 --count 600 \
         --size 320x240 --distance 1 3 --noise
-    /root/venvs/seg3d-ref/bin/python training/train_pointrend.py --data /root/.cache/seg3d-train \
+    /root/venvs/seg3d-ref/bin/python training/train_pointrend.py --data /root/.cache/seg3d-train --force \
         --out models/d2_synth_prn_r18n.safetensors
 
 The model is tests/reference/detectron2_ref's GeneralizedRCNN (the parity reference of
@@ -30,7 +30,6 @@ sampling); the schedule is a fixed number of iterations (not a time budget).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -122,18 +121,7 @@ def export(model) -> tuple[nn.Module, dict]:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--data", type=Path, required=True, help="folder of `seg3d synth` scenes")
-    ap.add_argument("--out", type=Path, required=True, help="output safetensors file")
-    ap.add_argument("--iters", type=int, default=2000)
-    ap.add_argument("--batch", type=int, default=4)
-    ap.add_argument("--lr", type=float, default=2e-3)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--log", type=Path, default=None, help="training log (default OUT with .log)")
-    ap.add_argument("--force", action="store_true", help="replace an existing output file")
-    args = ap.parse_args()
-    if args.out.exists() and not args.force:
-        sys.exit(f"{args.out} exists: pass --force to replace it")
+    args = schedule.parse_args(__doc__.split("\n")[0])
 
     schedule.deterministic(args.seed)
     rng = np.random.default_rng(args.seed)
