@@ -52,6 +52,15 @@ def run(cmd: list[str]) -> str:
     return p.stdout
 
 
+def is_point_rend(weights: Path) -> bool:
+    """Whether the seg3d config in the safetensors header has a PointRend mask head."""
+    with weights.open("rb") as f:
+        n = int.from_bytes(f.read(8), "little")
+        header = json.loads(f.read(n))
+    config = json.loads(header["__metadata__"]["seg3d_config"])
+    return config["mask_head"]["kind"] == "point_rend"
+
+
 def quantile(xs: list[float], q: float) -> float:
     """Linear interpolation between order statistics (numpy's default)."""
     if not xs:
@@ -80,23 +89,24 @@ def main() -> int:
     args.work.mkdir(parents=True, exist_ok=True)
     scenes = sorted(p for p in args.scenes.iterdir() if (p / "ground_truth.json").exists())
 
-    def evaluate(weights: Path, tag: str, extra: list[str]) -> dict:
+    def evaluate(source: list[str], tag: str, extra: list[str]) -> dict:
         out = args.work / f"eval_{tag}.json"
-        run([seg3d, "eval", "--scenes", str(args.scenes), "--weights", str(weights), "--out", str(out),
-             "--force", *extra])
+        run([seg3d, "eval", "--scenes", str(args.scenes), *source, "--out", str(out), "--force", *extra])
         return json.loads(out.read_text())
 
     print(f"{'model':<34} {'mask AP':>8} {'AP50':>6} {'AP75':>6} {'box AP':>7} "
           f"{'bnd AP':>7} {'bnd AP 2px':>10} {'matched':>8} {'mask IoU':>8} {'bnd IoU':>8} {'2px IoU':>8}")
     for weights in args.weights:
         variants = [("", [])]
-        if "prn" in weights.stem:
+        if is_point_rend(weights):
             variants += [(" steps 0 (7x7)", ["--subdivision-steps", "0"]),
                          (" steps 2 (56x56)", ["--subdivision-steps", "2"])]
         for label, extra in variants:
             tag = weights.stem + label.replace(" ", "_")
-            ev = evaluate(weights, tag, extra)
-            ev2 = evaluate(weights, tag + "_2px", extra + ["--boundary-dilation-ratio", "0.005"])
+            preds = args.work / f"predictions_{tag}.json"
+            ev = evaluate(["--weights", str(weights), "--write-predictions", str(preds)], tag, extra)
+            # the 2 px band from the same predictions (the model runs once per variant)
+            ev2 = evaluate(["--predictions", str(preds)], tag + "_2px", ["--boundary-dilation-ratio", "0.005"])
             m, m2 = ev["matched"], ev2["matched"]
             print(f"{weights.stem + label:<34} {ev['segm']['stats'][0]:>8.3f} {ev['segm']['stats'][1]:>6.3f} "
                   f"{ev['segm']['stats'][2]:>6.3f} {ev['bbox']['stats'][0]:>7.3f} {ev['boundary']['stats'][0]:>7.3f} "
