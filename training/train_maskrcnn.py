@@ -34,13 +34,7 @@ from PIL import Image
 from safetensors.torch import save_file
 from torch import nn
 from torchvision.models.detection import MaskRCNN
-from torchvision.models.detection.anchor_utils import AnchorGenerator
-from torchvision.models.detection.backbone_utils import BackboneWithFPN
-from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
-from torchvision.models.detection.mask_rcnn import MaskRCNNHeads, MaskRCNNPredictor
-from torchvision.models.detection.rpn import RPNHead
-from torchvision.ops import FrozenBatchNorm2d, MultiScaleRoIAlign
-from torchvision.ops.feature_pyramid_network import LastLevelMaxPool
+from torchvision.ops import FrozenBatchNorm2d
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "reference"))
@@ -63,46 +57,16 @@ SPEC = dict(
     max_size=320,
 )
 ANCHOR_SIZES = ((8,), (16,), (32,), (64,), (128,))
-ASPECT_RATIOS = ((0.5, 1.0, 2.0),) * len(ANCHOR_SIZES)
 # test-time settings recorded in the config (seg3d reads them from there)
 RPN_TEST = dict(rpn_pre_nms_top_n_test=500, rpn_post_nms_top_n_test=300)
 RPN_TRAIN = dict(rpn_pre_nms_top_n_train=1000, rpn_post_nms_top_n_train=500)
 
 
 def build(spec: dict, norm_layer) -> MaskRCNN:
-    block = tvref.block_class(spec["block"])
-    body = tvref.NarrowResNet(block, spec["layers"], spec["stem"], spec["widths"], norm_layer)
-    out_channels = [w * block.expansion for w in spec["widths"]]
-    backbone = BackboneWithFPN(
-        body,
-        return_layers={"layer1": "0", "layer2": "1", "layer3": "2", "layer4": "3"},
-        in_channels_list=out_channels,
-        out_channels=spec["fpn"],
-        extra_blocks=LastLevelMaxPool(),
-    )
-    num_classes = len(spec["class_names"])
-    anchor_gen = AnchorGenerator(ANCHOR_SIZES, ASPECT_RATIOS)
-    model = MaskRCNN(
-        backbone,
-        num_classes=None,
-        min_size=spec["min_size"],
-        max_size=spec["max_size"],
-        image_mean=tvref.IMAGE_MEAN,
-        image_std=tvref.IMAGE_STD,
-        rpn_anchor_generator=anchor_gen,
-        rpn_head=RPNHead(spec["fpn"], anchor_gen.num_anchors_per_location()[0]),
-        box_roi_pool=MultiScaleRoIAlign(featmap_names=["0", "1", "2", "3"], output_size=7, sampling_ratio=2),
-        box_head=TwoMLPHead(spec["fpn"] * 7 * 7, spec["fc_dim"]),
-        box_predictor=FastRCNNPredictor(spec["fc_dim"], num_classes),
-        mask_roi_pool=MultiScaleRoIAlign(featmap_names=["0", "1", "2", "3"], output_size=14, sampling_ratio=2),
-        mask_head=MaskRCNNHeads(spec["fpn"], spec["mask_convs"], 1),
-        mask_predictor=MaskRCNNPredictor(spec["mask_convs"][-1], spec["mask_convs"][-1], num_classes),
-        box_batch_size_per_image=128,
-        rpn_batch_size_per_image=256,
-        **RPN_TEST,
-        **RPN_TRAIN,
-    )
-    return model
+    """The fixtures' builder (tests/reference/torchvision_reference.py) with this model's
+    anchors and training options."""
+    return tvref.build_model(spec, norm_layer, ANCHOR_SIZES, box_batch_size_per_image=128,
+                             rpn_batch_size_per_image=256, **RPN_TEST, **RPN_TRAIN)
 
 
 def load_scene(d: Path):

@@ -216,9 +216,11 @@ def block_class(kind):
     return {"bottleneck": tv_resnet.Bottleneck, "basic": tv_resnet.BasicBlock}[kind]
 
 
-def build_model(spec) -> MaskRCNN:
+def build_model(spec, norm_layer=FrozenBatchNorm2d, anchor_sizes=ANCHOR_SIZES, **mask_rcnn_options) -> MaskRCNN:
+    """torchvision's MaskRCNN of ``spec`` (in eval mode); training/train_maskrcnn.py passes
+    BatchNorm2d, its anchors and its training options (``mask_rcnn_options`` go to MaskRCNN)."""
     block = block_class(spec["block"])
-    body = NarrowResNet(block, spec["layers"], spec["stem"], spec["widths"], FrozenBatchNorm2d)
+    body = NarrowResNet(block, spec["layers"], spec["stem"], spec["widths"], norm_layer)
     out_channels = [w * block.expansion for w in spec["widths"]]
     backbone = BackboneWithFPN(
         body,
@@ -228,7 +230,7 @@ def build_model(spec) -> MaskRCNN:
         extra_blocks=LastLevelMaxPool(),
     )
     num_classes = len(spec["class_names"])
-    anchor_gen = AnchorGenerator(ANCHOR_SIZES, ASPECT_RATIOS)
+    anchor_gen = AnchorGenerator(anchor_sizes, (ASPECT_RATIOS[0],) * len(anchor_sizes))
     rpn_head = RPNHead(spec["fpn"], anchor_gen.num_anchors_per_location()[0])
     box_roi_pool = MultiScaleRoIAlign(featmap_names=["0", "1", "2", "3"], output_size=7, sampling_ratio=2)
     box_head = TwoMLPHead(spec["fpn"] * 7 * 7, spec["fc_dim"])
@@ -251,6 +253,7 @@ def build_model(spec) -> MaskRCNN:
         mask_roi_pool=mask_roi_pool,
         mask_head=mask_head,
         mask_predictor=mask_predictor,
+        **mask_rcnn_options,
     )
     model.eval()
     return model
