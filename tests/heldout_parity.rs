@@ -13,9 +13,8 @@
 
 mod common;
 
-use common::parity::{mask_iou, match_detections};
-use common::{Fixture, box_iou, device, unpack_bits};
-use seg3d_model::fast_rcnn::RawDetection;
+use common::parity::matches_reference;
+use common::{Fixture, device};
 use seg3d_model::{MaskRcnn, RgbImage};
 
 /// The demo's default scene, as `seg3d demo` generates it.
@@ -61,30 +60,10 @@ fn matches_pytorch_on_the_heldout_scene(name: &str) {
     let weights = common::repo_root().join("models").join(format!("{name}.safetensors"));
     let model = MaskRcnn::load(&weights, &device("flex")).expect("the shipped model loads");
     let dets = model.detect(RgbImage::new(w, h, &pixels).unwrap()).unwrap();
-    let raw: Vec<RawDetection> =
-        dets.iter().map(|d| RawDetection { bbox: d.bbox, score: d.score, label: d.label }).collect();
-    let ref_boxes = fx.boxes("det.boxes");
-    let ref_scores = fx.f32s("det.scores");
-    let ref_labels = fx.usizes("det.labels");
-    assert!(!ref_boxes.is_empty(), "the reference has no detection: the shipped model finds nothing");
-    let (iou, ds) = match_detections(&raw, &ref_boxes, &ref_scores, &ref_labels, w.max(h) as f32, 1e-4);
-
-    let bits = fx.get("det.masks_bits");
-    let row = bits.shape[1];
-    let areas = fx.usizes("det.mask_area");
-    let mut worst_mask_iou = 1.0f64;
-    for i in 0..ref_boxes.len() {
-        let j = (0..dets.len())
-            .filter(|&j| dets[j].label == ref_labels[i])
-            .max_by(|&a, &b| box_iou(dets[a].bbox, ref_boxes[i]).total_cmp(&box_iou(dets[b].bbox, ref_boxes[i])))
-            .unwrap();
-        let reference = unpack_bits(&bits.values[i * row..(i + 1) * row], w * h);
-        assert_eq!(reference.iter().filter(|&&b| b).count(), areas[i]);
-        let ours = dets[j].mask.binary();
-        let miou = mask_iou(&ours, &reference);
-        worst_mask_iou = worst_mask_iou.min(miou);
-        assert!(miou >= 0.99, "mask {i} ({}): IoU {miou} < 0.99", dets[j].class_name);
-    }
+    let n_ref = fx.boxes("det.boxes").len();
+    assert!(n_ref > 0, "the reference has no detection: the shipped model finds nothing");
+    assert_eq!(fx.get("det.masks_bits").shape[0], n_ref, "the fixture stores every mask");
+    let (iou, ds, worst_mask_iou) = matches_reference(&dets, &fx, w, h, 1e-4);
     eprintln!(
         "{name} on the held-out scene: {} detections, worst box IoU {iou:.6}, worst score diff {ds:.2e}, \
          worst mask IoU {worst_mask_iou:.5}",

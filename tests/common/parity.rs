@@ -2,7 +2,7 @@
 //! matching and the tolerances they use (each documented where it is defined).
 
 use seg3d_model::fast_rcnn::RawDetection;
-use seg3d_model::{MaskRcnn, RgbImage};
+use seg3d_model::{Detection, MaskRcnn, RgbImage};
 
 use super::{
     Fixture, Reference, box_distance, box_iou, boxes_agree, compare, device, load_rgb, sample_data, unpack_bits,
@@ -99,16 +99,28 @@ pub fn end_to_end_with(weights: &std::path::Path, prefix: &str, model_name: &str
     let model = MaskRcnn::load(weights, &dev).expect("model loads");
     let fx = Fixture::open(&format!("{prefix}_{model_name}_{input}.safetensors"));
     let dets = model.detect(RgbImage::new(w, h, &pixels).unwrap()).unwrap();
+    let (iou, ds, worst_mask_iou) = matches_reference(&dets, &fx, w, h, score_tolerance(&fx));
+    eprintln!(
+        "{backend} {prefix}_{model_name}/{input}: {} detections, worst box IoU {iou:.6}, worst score diff {ds:.2e}, worst mask IoU {worst_mask_iou:.5}",
+        dets.len()
+    );
+}
+
+/// Our detections `dets` on a `w x h` image against an end-to-end reference `fx`: detections
+/// as in [`match_detections`] (scores within `score_tol`), and each of the masks stored bit for
+/// bit (the first K, or all) at IoU >= 0.99 against our same-label detection of the closest box,
+/// the stored mask's pixel count equal to its `det.mask_area`. Returns the worst box IoU, score
+/// difference and mask IoU.
+pub fn matches_reference(dets: &[Detection], fx: &Fixture, w: usize, h: usize, score_tol: f64) -> (f64, f64, f64) {
     let raw: Vec<RawDetection> =
         dets.iter().map(|d| RawDetection { bbox: d.bbox, score: d.score, label: d.label }).collect();
     let ref_boxes = fx.boxes("det.boxes");
     let ref_scores = fx.f32s("det.scores");
     let ref_labels = fx.usizes("det.labels");
-    let (iou, ds) = match_detections(&raw, &ref_boxes, &ref_scores, &ref_labels, w.max(h) as f32, score_tolerance(&fx));
-    // Masks: the first K are stored bit for bit; all have their area and probability sum.
+    let (iou, ds) = match_detections(&raw, &ref_boxes, &ref_scores, &ref_labels, w.max(h) as f32, score_tol);
     let bits = fx.get("det.masks_bits");
-    let k = bits.shape[0];
-    let row = bits.shape[1];
+    let areas = fx.usizes("det.mask_area");
+    let (k, row) = (bits.shape[0], bits.shape[1]);
     let mut worst_mask_iou = 1.0f64;
     for i in 0..k {
         // Our detection matching reference i.
@@ -117,15 +129,12 @@ pub fn end_to_end_with(weights: &std::path::Path, prefix: &str, model_name: &str
             .max_by(|&a, &b| box_iou(dets[a].bbox, ref_boxes[i]).total_cmp(&box_iou(dets[b].bbox, ref_boxes[i])))
             .unwrap();
         let reference = unpack_bits(&bits.values[i * row..(i + 1) * row], w * h);
-        let ours = dets[j].mask.binary();
-        let miou = mask_iou(&ours, &reference);
+        assert_eq!(reference.iter().filter(|&&b| b).count(), areas[i], "mask {i}: stored bits and det.mask_area");
+        let miou = mask_iou(&dets[j].mask.binary(), &reference);
         worst_mask_iou = worst_mask_iou.min(miou);
-        assert!(miou >= 0.99, "mask {i}: IoU {miou} < 0.99");
+        assert!(miou >= 0.99, "mask {i} ({}): IoU {miou} < 0.99", dets[j].class_name);
     }
-    eprintln!(
-        "{backend} {prefix}_{model_name}/{input}: {} detections, worst box IoU {iou:.6}, worst score diff {ds:.2e}, worst mask IoU {worst_mask_iou:.5}",
-        dets.len()
-    );
+    (iou, ds, worst_mask_iou)
 }
 
 /// The f16 / bf16 weights file `weights` end to end on the synthetic image against `reference`
