@@ -21,16 +21,15 @@ fn eval_of_the_committed_predictions_gives_pycocotools_figures() {
     let s = scenes.to_str().unwrap();
     ok(&seg3d(&["synth", "--out", s, "--seed", "7", "--count", "8", "--size", "320x240", "--distance", "0.5", "1.5"]));
     let fixtures = root().join("crates/seg3d-eval/tests/fixtures");
+    let predictions = fixtures.join("predictions.json");
+    let eval = |extra: &[&str], out: &PathBuf| {
+        let mut args = vec!["eval", "--scenes", s, "--predictions", predictions.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", out.to_str().unwrap()]);
+        seg3d(&args)
+    };
     let report = tmp.path().join("eval.json");
-    let o = seg3d(&[
-        "eval",
-        "--scenes",
-        s,
-        "--predictions",
-        fixtures.join("predictions.json").to_str().unwrap(),
-        "--out",
-        report.to_str().unwrap(),
-    ]);
+    let o = eval(&[], &report);
     ok(&o);
     assert!(String::from_utf8_lossy(&o.stdout).contains("AP50"), "{}", text(&o));
     let ours = json(&report);
@@ -48,58 +47,20 @@ fn eval_of_the_committed_predictions_gives_pycocotools_figures() {
     let reference = json(&fixtures.join("boundary_expected.json"));
     assert_eq!(ours["boundary"]["iou_type"], "boundary");
     assert_eq!(ours["boundary_dilation_ratio"], 0.02);
-    for k in 0..12 {
-        let (a, b) =
-            (ours["boundary"]["stats"][k].as_f64().unwrap(), reference["boundary"]["stats"][k].as_f64().unwrap());
-        assert!((a - b).abs() <= 1e-3, "boundary {}: {a} vs reference {b}", reference["stat_names"][k]);
-    }
-    let (m, r) = (&ours["matched"], &reference["matched"]);
-    for key in ["objects", "matched_objects", "min_score", "min_mask_iou"] {
-        assert_eq!(m[key], r[key], "matched.{key}");
-    }
-    for key in ["mean_mask_iou_of_matched", "mean_boundary_iou_of_matched"] {
-        let (a, b) = (m[key].as_f64().unwrap(), r[key].as_f64().unwrap());
-        assert!((a - b).abs() <= 1e-3, "matched.{key}: {a} vs reference {b}");
-    }
+    assert_boundary_figures(&ours, &reference["boundary"], &reference["matched"], "0.02");
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(stdout.contains("boundary") && stdout.contains("matched (best same-class detection"), "{}", text(&o));
     // An existing report is refused.
-    let o = seg3d(&[
-        "eval",
-        "--scenes",
-        s,
-        "--predictions",
-        fixtures.join("predictions.json").to_str().unwrap(),
-        "--out",
-        report.to_str().unwrap(),
-    ]);
+    let o = eval(&[], &report);
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));
 
     // A 2 px band (--boundary-dilation-ratio 0.005): the reference's figures at that ratio.
     let small = tmp.path().join("eval_small.json");
-    ok(&seg3d(&[
-        "eval",
-        "--scenes",
-        s,
-        "--predictions",
-        fixtures.join("predictions.json").to_str().unwrap(),
-        "--boundary-dilation-ratio",
-        "0.005",
-        "--out",
-        small.to_str().unwrap(),
-    ]));
+    ok(&eval(&["--boundary-dilation-ratio", "0.005"], &small));
     let ours = json(&small);
     let r = &reference["small_ratio"];
     assert_eq!(ours["boundary_dilation_ratio"], r["dilation_ratio"]);
-    for k in 0..12 {
-        let (a, b) = (ours["boundary"]["stats"][k].as_f64().unwrap(), r["boundary"]["stats"][k].as_f64().unwrap());
-        assert!((a - b).abs() <= 1e-3, "boundary at 0.005 {}: {a} vs reference {b}", reference["stat_names"][k]);
-    }
-    assert_eq!(ours["matched"]["matched_objects"], r["matched"]["matched_objects"]);
-    for key in ["mean_mask_iou_of_matched", "mean_boundary_iou_of_matched"] {
-        let (a, b) = (ours["matched"][key].as_f64().unwrap(), r["matched"][key].as_f64().unwrap());
-        assert!((a - b).abs() <= 1e-3, "matched.{key} at 0.005: {a} vs reference {b}");
-    }
+    assert_boundary_figures(&ours, &r["boundary"], &r["matched"], "0.005");
     // Mask and box AP do not depend on the band.
     assert_eq!(ours["segm"], json(&report)["segm"]);
     for bad in ["0", "-0.1", "1.5", "two"] {
@@ -107,6 +68,28 @@ fn eval_of_the_committed_predictions_gives_pycocotools_figures() {
         let o = seg3d(&["eval", "--scenes", s, "--predictions", "x.json", &flag]);
         assert_eq!(o.status.code(), Some(2), "{bad}: {}", text(&o));
         assert!(text(&o).contains("fraction of the image diagonal"), "{bad}: {}", text(&o));
+    }
+}
+
+/// Our report's boundary AP (all twelve figures to 1e-3) and matched figure (counts and
+/// thresholds equal, mean IoUs to 1e-3) against the reference's at one dilation ratio.
+fn assert_boundary_figures(
+    ours: &serde_json::Value,
+    boundary: &serde_json::Value,
+    matched: &serde_json::Value,
+    ratio: &str,
+) {
+    for k in 0..12 {
+        let (a, b) = (ours["boundary"]["stats"][k].as_f64().unwrap(), boundary["stats"][k].as_f64().unwrap());
+        assert!((a - b).abs() <= 1e-3, "boundary at {ratio}, stat {k}: {a} vs reference {b}");
+    }
+    let m = &ours["matched"];
+    for key in ["objects", "matched_objects", "min_score", "min_mask_iou"] {
+        assert_eq!(m[key], matched[key], "matched.{key} at {ratio}");
+    }
+    for key in ["mean_mask_iou_of_matched", "mean_boundary_iou_of_matched"] {
+        let (a, b) = (m[key].as_f64().unwrap(), matched[key].as_f64().unwrap());
+        assert!((a - b).abs() <= 1e-3, "matched.{key} at {ratio}: {a} vs reference {b}");
     }
 }
 
