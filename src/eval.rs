@@ -49,17 +49,6 @@ pub fn results_from_detections(image_id: u64, width: u32, height: u32, dets: &[D
     (out, dropped)
 }
 
-/// Writes JSON to a new file (an existing one only with `force`).
-pub fn write_json(path: &Path, value: &impl Serialize, force: bool) -> Result<()> {
-    if path.exists() && !force {
-        return Err(Error::OutputExists(path.to_path_buf()));
-    }
-    let mut text = serde_json::to_string_pretty(value)
-        .map_err(|e| Error::Write { path: path.to_path_buf(), message: e.to_string() })?;
-    text.push('\n');
-    std::fs::write(path, text).map_err(|e| Error::Write { path: path.to_path_buf(), message: e.to_string() })
-}
-
 /// The report `seg3d eval --out` writes.
 #[derive(Serialize)]
 pub struct EvalReport {

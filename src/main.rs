@@ -815,13 +815,13 @@ fn eval(a: EvalArgs) -> Result<()> {
             eprintln!("{dropped} detections of classes the scenes do not have were left out");
         }
         if let Some(p) = &a.write_predictions {
-            seg3d::eval::write_json(p, &results, a.force)?;
+            seg3d::outputs::write_json_replacing(p, &results, a.force)?;
         }
         ds.add_predictions(&results, weights).map_err(|e| Error::Input(e.to_string()))?;
     }
     let report = seg3d::eval::report(&mut ds, a.boundary_dilation_ratio);
     if let Some(p) = &a.out {
-        seg3d::eval::write_json(p, &report, a.force)?;
+        seg3d::outputs::write_json_replacing(p, &report, a.force)?;
     }
     Ok(())
 }

@@ -263,6 +263,17 @@ pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
     file.write_all(json.as_bytes()).and_then(|_| file.write_all(b"\n")).map_err(|e| write_err(path, e))
 }
 
+/// Writes pretty JSON to `path`, replacing an existing file only with `force`
+/// ([`Error::OutputExists`] otherwise): `seg3d eval`'s and `seg3d synth`'s files.
+pub fn write_json_replacing(path: &Path, value: &impl Serialize, force: bool) -> Result<()> {
+    if path.exists() && !force {
+        return Err(Error::OutputExists(path.to_path_buf()));
+    }
+    let mut json = serde_json::to_string_pretty(value).map_err(|e| write_err(path, e))?;
+    json.push('\n');
+    std::fs::write(path, json).map_err(|e| write_err(path, e))
+}
+
 /// A frame name made safe for a folder name, keeping case, digits, `.`, `-` and `_`.
 pub fn file_safe_keep_case(name: &str) -> String {
     let s: String =

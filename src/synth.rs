@@ -1,7 +1,7 @@
 //! `seg3d synth`: a folder of seeded synthetic scenes with ground truth ([`seg3d_synth`]), one
 //! sub-folder per scene, and the option parsing it needs.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use seg3d_synth::{NoiseConfig, ObjectClass, SceneConfig, SynthConfig, synthesize, write_scene};
@@ -144,17 +144,7 @@ pub fn run(opts: &SynthOptions) -> Result<Vec<PathBuf>> {
         scene: &config.scene,
         noise: config.noise,
     };
-    write_record(&opts.out.join("synth.json"), &record, opts.force)?;
+    crate::outputs::write_json_replacing(&opts.out.join("synth.json"), &record, opts.force)?;
     eprintln!("wrote {} scenes to {} in {:.1} s", dirs.len(), opts.out.display(), start.elapsed().as_secs_f64());
     Ok(dirs)
-}
-
-fn write_record(path: &Path, record: &SetRecord<'_>, force: bool) -> Result<()> {
-    if path.exists() && !force {
-        return Err(Error::OutputExists(path.to_path_buf()));
-    }
-    let mut json = serde_json::to_string_pretty(record)
-        .map_err(|e| Error::Write { path: path.to_path_buf(), message: e.to_string() })?;
-    json.push('\n');
-    std::fs::write(path, json).map_err(|e| Error::Write { path: path.to_path_buf(), message: e.to_string() })
 }
