@@ -15,6 +15,8 @@
 //! `(2d + 1) x (2d + 1)` square lies inside the mask and inside the image; [`erode`] computes
 //! that square erosion directly, as a row pass then a column pass.
 
+use std::sync::OnceLock;
+
 use crate::masks::{Mask, mask_iou};
 
 /// The reference's `dilation_ratio`: the boundary width as a fraction of the image diagonal.
@@ -79,6 +81,33 @@ pub fn mask_to_boundary(mask: &Mask, dilation_ratio: f64) -> Mask {
 pub fn boundary_iou(g: &Mask, p: &Mask, dilation_ratio: f64) -> f64 {
     assert_eq!((g.width, g.height), (p.width, p.height), "masks of one image");
     mask_iou(&mask_to_boundary(g, dilation_ratio), &mask_to_boundary(p, dilation_ratio))
+}
+
+/// A mask's boundary at a dilation ratio ([`DILATION_RATIO`] unless set), made on first use
+/// and made again after the ratio changes: ground truth and detections each keep one.
+#[derive(Clone, Debug)]
+pub struct BoundaryCache {
+    dilation_ratio: f64,
+    boundary: OnceLock<Mask>,
+}
+
+impl Default for BoundaryCache {
+    fn default() -> Self {
+        BoundaryCache { dilation_ratio: DILATION_RATIO, boundary: OnceLock::new() }
+    }
+}
+
+impl BoundaryCache {
+    /// The boundary of `mask` (always the same mask for one cache).
+    pub fn get(&self, mask: &Mask) -> &Mask {
+        self.boundary.get_or_init(|| mask_to_boundary(mask, self.dilation_ratio))
+    }
+
+    /// Uses another dilation ratio from now on.
+    pub fn set_dilation_ratio(&mut self, dilation_ratio: f64) {
+        self.dilation_ratio = dilation_ratio;
+        self.boundary = OnceLock::new();
+    }
 }
 
 #[cfg(test)]

@@ -7,12 +7,11 @@
 //! ground truth's), `category_id` the class's position in [`ObjectClass::ALL`] plus one.
 
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use seg3d_synth::{GroundTruth, ObjectClass};
 use serde::{Deserialize, Serialize};
 
-use crate::boundary::{DILATION_RATIO, mask_to_boundary};
+use crate::boundary::BoundaryCache;
 use crate::error::{EvalError, Result};
 use crate::masks::{Mask, Rle};
 
@@ -29,28 +28,19 @@ pub struct GroundTruthObject {
     pub bbox: [f64; 4],
     /// Visible mask.
     pub mask: Mask,
-    /// The boundary width as a fraction of the image diagonal ([`DILATION_RATIO`] unless set).
-    dilation_ratio: f64,
     /// Its boundary, made on first use.
-    boundary: OnceLock<Mask>,
+    boundary: BoundaryCache,
 }
 
 impl GroundTruthObject {
     /// A ground-truth object (its boundary is computed when first asked for).
     pub fn new(id: u64, category: u32, area: f64, bbox: [f64; 4], mask: Mask) -> GroundTruthObject {
-        GroundTruthObject { id, category, area, bbox, mask, dilation_ratio: DILATION_RATIO, boundary: OnceLock::new() }
+        GroundTruthObject { id, category, area, bbox, mask, boundary: BoundaryCache::default() }
     }
 
-    /// The mask's boundary at the object's dilation ratio ([`mask_to_boundary`]), computed
-    /// once: the boundary-iou-api's `ann["boundary"]`.
+    /// The mask's boundary ([`BoundaryCache`]): the boundary-iou-api's `ann["boundary"]`.
     pub fn boundary(&self) -> &Mask {
-        self.boundary.get_or_init(|| mask_to_boundary(&self.mask, self.dilation_ratio))
-    }
-
-    /// Uses another dilation ratio for the boundary from now on.
-    pub fn set_dilation_ratio(&mut self, dilation_ratio: f64) {
-        self.dilation_ratio = dilation_ratio;
-        self.boundary = OnceLock::new();
+        self.boundary.get(&self.mask)
     }
 }
 
@@ -65,29 +55,19 @@ pub struct Detection {
     pub bbox: [f64; 4],
     /// The mask (needed for mask and boundary AP).
     pub mask: Option<Mask>,
-    /// The boundary width as a fraction of the image diagonal ([`DILATION_RATIO`] unless set).
-    dilation_ratio: f64,
-    /// Its boundary, made on first use.
-    boundary: OnceLock<Mask>,
+    /// Its mask's boundary, made on first use.
+    boundary: BoundaryCache,
 }
 
 impl Detection {
     /// A detection (its mask's boundary is computed when first asked for).
     pub fn new(category: u32, score: f64, bbox: [f64; 4], mask: Option<Mask>) -> Detection {
-        Detection { category, score, bbox, mask, dilation_ratio: DILATION_RATIO, boundary: OnceLock::new() }
+        Detection { category, score, bbox, mask, boundary: BoundaryCache::default() }
     }
 
-    /// The mask's boundary at the detection's dilation ratio, computed once; `None` without a
-    /// mask.
+    /// The mask's boundary ([`BoundaryCache`]); `None` without a mask.
     pub fn boundary(&self) -> Option<&Mask> {
-        let m = self.mask.as_ref()?;
-        Some(self.boundary.get_or_init(|| mask_to_boundary(m, self.dilation_ratio)))
-    }
-
-    /// Uses another dilation ratio for the boundary from now on.
-    pub fn set_dilation_ratio(&mut self, dilation_ratio: f64) {
-        self.dilation_ratio = dilation_ratio;
-        self.boundary = OnceLock::new();
+        Some(self.boundary.get(self.mask.as_ref()?))
     }
 }
 
@@ -197,12 +177,12 @@ pub fn load_scenes(dir: &Path) -> Result<Dataset> {
 
 impl Dataset {
     /// Measures every boundary (ground truth and the predictions added so far) at this
-    /// dilation ratio instead of [`DILATION_RATIO`]: a smaller ratio looks at the outline
+    /// dilation ratio instead of [`crate::DILATION_RATIO`]: a smaller ratio looks at the outline
     /// alone where, on small images, the standard band covers most of an object.
     pub fn set_dilation_ratio(&mut self, dilation_ratio: f64) {
         for img in &mut self.images {
-            img.gts.iter_mut().for_each(|g| g.set_dilation_ratio(dilation_ratio));
-            img.dts.iter_mut().for_each(|d| d.set_dilation_ratio(dilation_ratio));
+            img.gts.iter_mut().for_each(|g| g.boundary.set_dilation_ratio(dilation_ratio));
+            img.dts.iter_mut().for_each(|d| d.boundary.set_dilation_ratio(dilation_ratio));
         }
     }
 
