@@ -45,13 +45,13 @@ import sys
 
 import cv2
 import numpy as np
-from PIL import Image
 from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-CLASSES = ["box", "book", "cup", "bottle", "ball"]  # category id = position + 1
-STATS = ["AP", "AP50", "AP75", "APs", "APm", "APl", "AR1", "AR10", "AR100", "ARs", "ARm", "ARl"]
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from eval_pycocotools import CLASSES, STATS, load_ground_truth  # noqa: E402  (the same ground truth)
+
 DILATION_RATIO = 0.02
 SMALL_DILATION_RATIO = 0.005  # a 2 px band at 320x240 (seg3d eval --boundary-dilation-ratio)
 MIN_SCORE = 0.5
@@ -170,26 +170,11 @@ def boundary_figures(images, gt_anns, results, dets, dt_masks, gt_masks, dilatio
 def main(scenes_dir, fixtures_dir):
     results = json.load(open(os.path.join(fixtures_dir, "predictions.json")))
     images, gt_anns, gt_masks = [], [], {}
-    ann_id = 1
-    for name in sorted(os.listdir(scenes_dir)):
-        path = os.path.join(scenes_dir, name, "ground_truth.json")
-        if not os.path.isfile(path):
-            continue
-        gt = json.load(open(path))
-        labels = np.array(Image.open(os.path.join(scenes_dir, name, gt["files"]["labels"])))
-        h, w = labels.shape
-        image_id = gt["index"]
-        images.append({"id": image_id, "width": w, "height": h, "file_name": name})
-        for o in gt["objects"]:
-            m = (labels == o["id"]).astype(np.uint8)
-            assert int(m.sum()) == o["visible_px"]
-            x0, y0, x1, y1 = o["bbox_px"]
-            gt_anns.append({"id": ann_id, "image_id": image_id, "category_id": CLASSES.index(o["class"]) + 1,
-                            "segmentation": rle(m),
-                            "area": float(o["visible_px"]), "bbox": [float(x0), float(y0), float(x1 - x0), float(y1 - y0)],
-                            "iscrowd": 0})
-            gt_masks[ann_id] = m
-            ann_id += 1
+    for image, objects in load_ground_truth(scenes_dir):
+        images.append(image)
+        for ann, m in objects:
+            gt_anns.append(ann)
+            gt_masks[ann["id"]] = m.astype(np.uint8)
     # Sort images by id as seg3d-eval does (the scene folders are named by index anyway).
     images.sort(key=lambda i: i["id"])
 

@@ -77,9 +77,10 @@ def tight_box(m):
     return [float(xs.min()), float(ys.min()), float(xs.max() + 1 - xs.min()), float(ys.max() + 1 - ys.min())]
 
 
-def main(scenes_dir, out_dir):
-    rng = np.random.default_rng(20261213)
-    images, gt_anns, preds = [], [], []
+def load_ground_truth(scenes_dir):
+    """Every `seg3d synth` scene of the folder, in name order, as (COCO image entry,
+    [(COCO annotation, boolean mask)]); annotation ids count from 1 over the folder."""
+    scenes = []
     ann_id = 1
     for name in sorted(os.listdir(scenes_dir)):
         path = os.path.join(scenes_dir, name, "ground_truth.json")
@@ -88,19 +89,31 @@ def main(scenes_dir, out_dir):
         gt = json.load(open(path))
         labels = np.array(Image.open(os.path.join(scenes_dir, name, gt["files"]["labels"])))
         h, w = labels.shape
-        image_id = gt["index"]
-        images.append({"id": image_id, "width": w, "height": h, "file_name": name})
+        image = {"id": gt["index"], "width": w, "height": h, "file_name": name}
+        objects = []
         for o in gt["objects"]:
             m = labels == o["id"]
             assert int(m.sum()) == o["visible_px"]
             x0, y0, x1, y1 = o["bbox_px"]
             rle = mask_utils.encode(np.asfortranarray(m.astype(np.uint8)))
             rle["counts"] = rle["counts"].decode("ascii")
-            cat = CLASSES.index(o["class"]) + 1
-            gt_anns.append({"id": ann_id, "image_id": image_id, "category_id": cat, "segmentation": rle,
-                            "area": float(o["visible_px"]), "bbox": [float(x0), float(y0), float(x1 - x0), float(y1 - y0)],
-                            "iscrowd": 0})
+            objects.append(({"id": ann_id, "image_id": gt["index"], "category_id": CLASSES.index(o["class"]) + 1,
+                             "segmentation": rle, "area": float(o["visible_px"]),
+                             "bbox": [float(x0), float(y0), float(x1 - x0), float(y1 - y0)], "iscrowd": 0}, m))
             ann_id += 1
+        scenes.append((image, objects))
+    return scenes
+
+
+def main(scenes_dir, out_dir):
+    rng = np.random.default_rng(20261213)
+    images, gt_anns, preds = [], [], []
+    for image, objects in load_ground_truth(scenes_dir):
+        images.append(image)
+        image_id, h, w = image["id"], image["height"], image["width"]
+        for ann, m in objects:
+            gt_anns.append(ann)
+            cat = ann["category_id"]
             if rng.random() < 0.15:
                 continue  # missed
             copies = 2 if rng.random() < 0.2 else 1
