@@ -67,6 +67,19 @@ struct ModelFlags {
     /// Weights file (safetensors with the seg3d config in its metadata).
     #[arg(long, value_name = "FILE")]
     weights: PathBuf,
+    #[command(flatten)]
+    detector: DetectorFlags,
+    /// Keep only these classes (comma-separated names).
+    #[arg(long, value_name = "a,b", value_delimiter = ',')]
+    classes: Option<Vec<String>>,
+    /// At most N detections per image (default: the model's).
+    #[arg(long, value_name = "N")]
+    max_detections: Option<usize>,
+}
+
+/// How a model runs: `seg3d run`'s and `seg3d eval`'s options.
+#[derive(Args, Clone)]
+struct DetectorFlags {
     /// Burn backend.
     #[arg(long, default_value = "flex", value_parser = parse_backend)]
     backend: Backend,
@@ -76,13 +89,8 @@ struct ModelFlags {
     /// Minimum detection score (default: the model's).
     #[arg(long, value_name = "X")]
     score_thresh: Option<f32>,
-    /// Keep only these classes (comma-separated names).
-    #[arg(long, value_name = "a,b", value_delimiter = ',')]
-    classes: Option<Vec<String>>,
-    /// At most N detections per image (default: the model's).
-    #[arg(long, value_name = "N")]
-    max_detections: Option<usize>,
-    /// PointRend subdivision steps (PointRend models only).
+    /// PointRend subdivision steps (PointRend models only; default the model's). 0 keeps the
+    /// point head's prediction on the coarse 7x7 grid.
     #[arg(long, value_name = "N")]
     subdivision_steps: Option<usize>,
     /// Resize the image so that its short side is N px before detection (default: the
@@ -269,25 +277,9 @@ struct EvalArgs {
     /// Run this model on each scene's colour image instead.
     #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
-    /// Burn backend (with --weights).
-    #[arg(long, default_value = "flex", value_parser = parse_backend)]
-    backend: Backend,
-    /// wgpu device (with --weights).
-    #[arg(long, value_name = "N")]
-    device: Option<String>,
-    /// Minimum detection score (with --weights; default the model's).
-    #[arg(long, value_name = "X")]
-    score_thresh: Option<f32>,
-    /// Resize the short side to N px before detection (with --weights).
-    #[arg(long, value_name = "N")]
-    min_size: Option<usize>,
-    /// Cap on the resized long side (with --weights).
-    #[arg(long, value_name = "N")]
-    max_size: Option<usize>,
-    /// PointRend subdivision steps (with --weights, PointRend models only; default the
-    /// model's). 0 keeps the point head's prediction on the coarse 7x7 grid.
-    #[arg(long, value_name = "N")]
-    subdivision_steps: Option<usize>,
+    /// How the model runs (with --weights).
+    #[command(flatten)]
+    detector: DetectorFlags,
     /// Width of the boundary band of boundary AP and the matched boundary IoU, as a fraction of
     /// the image diagonal (Cheng et al.'s 0.02 by default: 8 px at 320x240; smaller values look
     /// at the outline alone).
@@ -465,19 +457,19 @@ impl OutFlags {
 impl ModelFlags {
     fn options(&self) -> ModelOptions {
         ModelOptions {
-            score_thresh: self.score_thresh,
+            score_thresh: self.detector.score_thresh,
             max_detections: self.max_detections,
-            subdivision_steps: self.subdivision_steps,
+            subdivision_steps: self.detector.subdivision_steps,
             classes: self.classes.clone(),
-            min_size: self.min_size,
-            max_size: self.max_size,
+            min_size: self.detector.min_size,
+            max_size: self.detector.max_size,
         }
     }
 
     /// The device, then the model on it.
     fn load(&self) -> Result<(seg3d_model::MaskRcnn, f64)> {
         let t0 = Instant::now();
-        let device = backend::device(self.backend, self.device.as_deref())?;
+        let device = backend::device(self.detector.backend, self.detector.device.as_deref())?;
         let model = pipeline::load_model(&self.weights, &device, &self.options())?;
         Ok((model, ms(t0)))
     }
@@ -505,7 +497,7 @@ fn run(a: RunArgs) -> Result<i32> {
         return Err(Error::OutputExists(a.out.out.clone()));
     }
     let (model, load_ms) = a.model.load()?;
-    eprintln!("loaded {} on {} in {:.0} ms", a.model.weights.display(), a.model.backend, load_ms);
+    eprintln!("loaded {} on {} in {:.0} ms", a.model.weights.display(), a.model.detector.backend, load_ms);
     let pipeline = Pipeline::new(model, lift_config)?.with_classes(a.model.classes.clone());
     let opts = a.out.cloud_options();
     outputs::prepare_dir(&a.out.out, a.out.force)?;
@@ -579,7 +571,7 @@ fn process_frame(
         detections: Some(&res.detections),
         masks,
         lifted: &res.lifted,
-        backend: Some(model.backend.to_string()),
+        backend: Some(model.detector.backend.to_string()),
         weights: Some(model.weights.display().to_string()),
     };
     let mut timings = res.timings;
@@ -663,7 +655,7 @@ fn detect(a: DetectArgs) -> Result<i32> {
         return Err(Error::OutputExists(a.out.clone()));
     }
     let (model, load_ms) = a.model.load()?;
-    eprintln!("loaded {} on {} in {:.0} ms", a.model.weights.display(), a.model.backend, load_ms);
+    eprintln!("loaded {} on {} in {:.0} ms", a.model.weights.display(), a.model.detector.backend, load_ms);
     let pipeline = Pipeline::new(model, LiftConfig::default())?.with_classes(a.model.classes.clone());
     let (w, h) = (color.width(), color.height());
     let frame = Frame {
@@ -702,7 +694,7 @@ fn detect(a: DetectArgs) -> Result<i32> {
         image: a.color.display().to_string(),
         width: w,
         height: h,
-        backend: a.model.backend.to_string(),
+        backend: a.model.detector.backend.to_string(),
         weights: a.model.weights.display().to_string(),
         detections: DetectionRecord::all(&detections),
         detect_ms,
@@ -785,19 +777,10 @@ fn eval(a: EvalArgs) -> Result<()> {
     if let Some(p) = &a.predictions {
         seg3d::eval::load_predictions(&mut ds, p)?;
     } else if let Some(weights) = &a.weights {
-        let flags = ModelFlags {
-            weights: weights.clone(),
-            backend: a.backend,
-            device: a.device.clone(),
-            score_thresh: a.score_thresh,
-            classes: None,
-            max_detections: None,
-            subdivision_steps: a.subdivision_steps,
-            min_size: a.min_size,
-            max_size: a.max_size,
-        };
+        let flags =
+            ModelFlags { weights: weights.clone(), detector: a.detector.clone(), classes: None, max_detections: None };
         let (model, load_ms) = flags.load()?;
-        eprintln!("loaded {} on {} in {:.0} ms", weights.display(), a.backend, load_ms);
+        eprintln!("loaded {} on {} in {:.0} ms", weights.display(), a.detector.backend, load_ms);
         let pipeline = Pipeline::new(model, LiftConfig::default())?;
         let mut results = Vec::new();
         let mut dropped = 0;
@@ -948,17 +931,15 @@ fn demo(a: DemoArgs) -> Result<i32> {
         let written = outputs::write_frame(&a.out, &out, opts, &mut timings)?.len();
         (masks, lifted, None, timings, written)
     } else {
-        let flags = ModelFlags {
-            weights: weights.clone(),
+        let detector = DetectorFlags {
             backend: a.backend,
             device: a.device.clone(),
             score_thresh: Some(a.score_thresh),
-            classes: None,
-            max_detections: None,
             subdivision_steps: None,
             min_size: None,
             max_size: None,
         };
+        let flags = ModelFlags { weights: weights.clone(), detector, classes: None, max_detections: None };
         let (model, load_ms) = flags.load()?;
         eprintln!("loaded {} on {} in {:.0} ms", weights.display(), a.backend, load_ms);
         let pipeline = Pipeline::new(model, lift_config)?;
