@@ -57,18 +57,22 @@ pub(crate) struct PackedMatrix {
 }
 
 impl PackedMatrix {
-    /// Packs the matrix whose entry `(row, col)` is `at(row, col)`.
-    pub(crate) fn pack(k: usize, n: usize, nr: usize, at: impl Fn(usize, usize) -> f32) -> PackedMatrix {
+    /// Packs the matrix whose entry `(row, col)` is `at(row, col)`, panels on rayon's threads.
+    pub(crate) fn pack(k: usize, n: usize, nr: usize, at: impl Fn(usize, usize) -> f32 + Sync) -> PackedMatrix {
+        use rayon::prelude::*;
+
         let panels = n.div_ceil(nr);
         let mut data = AlignedBuf::zeroed(panels * k * nr);
-        let out = data.as_mut_slice();
-        for p in 0..panels {
-            let panel = &mut out[p * k * nr..(p + 1) * k * nr];
-            for row in 0..k {
+        if k > 0 {
+            data.as_mut_slice().par_chunks_mut(k * nr).enumerate().for_each(|(p, panel)| {
+                // Column by column: the sources (OIHW weights) hold each output channel's
+                // values together, and one panel is small enough to stay in cache.
                 for lane in 0..nr.min(n - p * nr) {
-                    panel[row * nr + lane] = at(row, p * nr + lane);
+                    for row in 0..k {
+                        panel[row * nr + lane] = at(row, p * nr + lane);
+                    }
                 }
-            }
+            });
         }
         PackedMatrix { k, n, nr, data }
     }

@@ -116,51 +116,52 @@ pub(crate) fn transform_kernel(g: &[[f64; 3]; 3]) -> [[f64; T]; T] {
     u
 }
 
-/// The 36 packed `[C_in x C_out]` matrices `U_e`, from OIHW 3x3 weights.
+/// The 36 packed `[C_in x C_out]` matrices `U_e`, from OIHW 3x3 weights (on rayon's threads:
+/// at load, this is most of the time a full-size model takes to get ready).
 pub(crate) fn pack(weight_oihw: &[f32], spec: &ConvSpec, nr: usize) -> Vec<PackedMatrix> {
+    use rayon::prelude::*;
+
     let (cin, cout) = (spec.in_channels, spec.out_channels);
-    // u[(e * cout + o) * cin + c]
-    let mut u = vec![0.0f32; E * cout * cin];
-    for o in 0..cout {
-        for c in 0..cin {
-            let w = &weight_oihw[(o * cin + c) * 9..][..9];
+    // u[(o * E + e) * cin + c]: per output channel, its 36 rows of transformed taps, so that
+    // packing reads each (o, e) row in order.
+    let mut u = vec![0.0f32; cout * E * cin];
+    u.par_chunks_mut(E * cin).zip(weight_oihw.par_chunks(9 * cin)).for_each(|(u, filters)| {
+        for (c, w) in filters.chunks_exact(9).enumerate() {
             let g = [0, 1, 2].map(|r| [0, 1, 2].map(|s| f64::from(w[3 * r + s])));
             let t = transform_kernel(&g);
             for e in 0..E {
-                u[(e * cout + o) * cin + c] = t[e / T][e % T] as f32;
+                u[e * cin + c] = t[e / T][e % T] as f32;
             }
         }
-    }
-    (0..E).map(|e| PackedMatrix::pack(cin, cout, nr, |c, o| u[(e * cout + o) * cin + c])).collect()
+    });
+    (0..E).into_par_iter().map(|e| PackedMatrix::pack(cin, cout, nr, |c, o| u[(o * E + e) * cin + c])).collect()
 }
 
 /// Per output channel, the largest over the tile's 16 outputs of
 /// `Σ_c Σ_ij |Aᵀ_pi| |Aᵀ_qj| β_i β_j (|G||g_oc||Gᵀ|)_ij`: the error bound's scale per unit of
-/// input magnitude (module header).
+/// input magnitude (module header). `|G| g |Gᵀ|` is linear in `g`, so the sum over `c` is the
+/// transform of `Σ_c |g_oc|`: one transform per output channel.
 pub(crate) fn abs_weight_scale(weight_oihw: &[f32], spec: &ConvSpec) -> Vec<f64> {
-    let (cin, cout) = (spec.in_channels, spec.out_channels);
+    use rayon::prelude::*;
+
     let beta: [f64; T] = BT.map(|row| row.iter().map(|v| v.abs()).sum());
-    (0..cout)
-        .map(|o| {
-            // Σ_c |G||g_oc||Gᵀ|, then weighted by β_i β_j.
-            let mut sum = [[0.0; T]; T];
-            for c in 0..cin {
-                let w = &weight_oihw[(o * cin + c) * 9..][..9];
-                let g = [0, 1, 2].map(|r| [0, 1, 2].map(|s| f64::from(w[3 * r + s]).abs()));
-                let abs_g = abs_transform_kernel(&g);
-                for i in 0..T {
-                    for j in 0..T {
-                        sum[i][j] += abs_g[i][j] * beta[i] * beta[j];
-                    }
+    weight_oihw
+        .par_chunks(spec.in_channels * 9)
+        .map(|filters| {
+            let mut g = [[0.0f64; 3]; 3];
+            for w in filters.chunks_exact(9) {
+                for (t, v) in w.iter().enumerate() {
+                    g[t / 3][t % 3] += f64::from(v.abs());
                 }
             }
+            let abs_g = abs_transform_kernel(&g);
             let mut worst = 0.0f64;
             for p in 0..M {
                 for q in 0..M {
                     let mut s = 0.0;
                     for i in 0..T {
                         for j in 0..T {
-                            s += AT[p][i].abs() * AT[q][j].abs() * sum[i][j];
+                            s += AT[p][i].abs() * AT[q][j].abs() * beta[i] * beta[j] * abs_g[i][j];
                         }
                     }
                     worst = worst.max(s);
