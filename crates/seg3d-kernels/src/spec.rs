@@ -18,6 +18,16 @@ pub struct ConvSpec {
 }
 
 impl ConvSpec {
+    /// A `k`x`k` conv with "same" padding (`k / 2`), as the detectors' convs are.
+    pub fn same(in_channels: usize, out_channels: usize, kernel: usize, stride: usize) -> Self {
+        ConvSpec { in_channels, out_channels, kernel, stride, padding: kernel / 2 }
+    }
+
+    /// `[C_out, C_in, k, k]`: the shape of the OIHW weights (PyTorch's layout).
+    pub fn weight_shape(&self) -> [usize; 4] {
+        [self.out_channels, self.in_channels, self.kernel, self.kernel]
+    }
+
     /// Checks that every field is in range.
     pub fn validate(&self) -> Result<()> {
         let positive = [

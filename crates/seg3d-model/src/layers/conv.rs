@@ -1,57 +1,34 @@
 //! A 2D convolution with bias, loaded from a weights file, optionally with a frozen batch norm
-//! folded into its weights. It runs through the fused conv op ([`super::fused_conv`]): on flex
-//! with its weights packed once here, at load, for seg3d-kernels.
+//! folded into its weights. It runs through the fused conv ops ([`super::fused_conv`]): on flex
+//! on its weights packed once here, at load, for seg3d-kernels (and then only those are kept),
+//! elsewhere on Burn tensors of its weights.
 
 use std::sync::Arc;
 
 use burn::module::{Module, Param};
 use burn::tensor::ops::ConvOptions;
 use burn::tensor::{Device, Tensor};
+pub use seg3d_kernels::ConvSpec;
+use seg3d_kernels::PackedConv2d;
 
 use crate::error::Result;
 use crate::layers::frozen_batch_norm::FrozenBatchNorm;
-use crate::layers::fused_conv::{ConvPlan, fused_conv2d, fused_conv2d_residual};
+use crate::layers::fused_conv::{fused_conv2d, packed_conv2d};
 use crate::transfer::to_device;
 use crate::weights::WeightScope;
 
-/// Shape and placement of a convolution.
-#[derive(Debug, Clone, Copy)]
-pub struct ConvSpec {
-    /// Input channels.
-    pub in_channels: usize,
-    /// Output channels.
-    pub out_channels: usize,
-    /// Square kernel side.
-    pub kernel: usize,
-    /// Stride.
-    pub stride: usize,
-    /// Zero padding on every side.
-    pub padding: usize,
-}
-
-impl ConvSpec {
-    /// A `k`x`k` conv with "same" padding (`k / 2`).
-    pub fn same(in_channels: usize, out_channels: usize, kernel: usize, stride: usize) -> Self {
-        ConvSpec { in_channels, out_channels, kernel, stride, padding: kernel / 2 }
-    }
-
-    fn weight_shape(&self) -> [usize; 4] {
-        [self.out_channels, self.in_channels, self.kernel, self.kernel]
-    }
-
-    fn kernel_spec(&self) -> seg3d_kernels::ConvSpec {
-        let ConvSpec { in_channels, out_channels, kernel, stride, padding } = *self;
-        seg3d_kernels::ConvSpec { in_channels, out_channels, kernel, stride, padding }
-    }
-}
-
 /// A 2D convolution with bias (batch norm already folded in where there was one).
+///
+/// Its weights are held once: packed for the CPU kernels when loaded on flex (`packed`), as
+/// Burn tensors on the other backends (`weight`, `bias`).
 #[derive(Module, Debug)]
 pub struct Conv2dLayer {
-    weight: Param<Tensor<4>>,
-    bias: Param<Tensor<1>>,
+    weight: Option<Param<Tensor<4>>>,
+    bias: Option<Param<Tensor<1>>>,
     #[module(skip)]
-    plan: ConvPlan,
+    options: ConvOptions<2>,
+    #[module(skip)]
+    packed: Option<Arc<PackedConv2d>>,
 }
 
 impl Conv2dLayer {
@@ -80,35 +57,46 @@ impl Conv2dLayer {
         Self::from_host(weight, bn.shift, spec, device)
     }
 
-    /// The layer on `device`; on flex its weights are also packed for seg3d-kernels (an
-    /// unusable `SEG3D_CPU_ISA` is reported here, at load).
+    /// The layer on `device`: on flex its weights packed for seg3d-kernels (an unusable
+    /// `SEG3D_CPU_ISA` is reported here, at load), elsewhere as Burn tensors.
     fn from_host(weight: Vec<f32>, bias: Vec<f32>, spec: ConvSpec, device: &Device) -> Result<Self> {
-        let packed = if *device == Device::flex() {
-            Some(Arc::new(seg3d_kernels::PackedConv2d::new(&weight, &bias, spec.kernel_spec())?))
-        } else {
-            None
-        };
         let options = ConvOptions::new([spec.stride; 2], [spec.padding; 2], [1, 1], 1);
+        if *device == Device::flex() {
+            let packed = Arc::new(PackedConv2d::new(&weight, &bias, spec)?);
+            return Ok(Conv2dLayer { weight: None, bias: None, options, packed: Some(packed) });
+        }
         Ok(Conv2dLayer {
-            weight: Param::from_tensor(to_device(weight, spec.weight_shape(), device)),
-            bias: Param::from_tensor(to_device(bias, [spec.out_channels], device)),
-            plan: ConvPlan { options, packed },
+            weight: Some(Param::from_tensor(to_device(weight, spec.weight_shape(), device))),
+            bias: Some(Param::from_tensor(to_device(bias, [spec.out_channels], device))),
+            options,
+            packed: None,
         })
+    }
+
+    /// `conv(x)`, then `+ residual` if given, then ReLU if `relu`, as one op.
+    fn apply(&self, x: Tensor<4>, residual: Option<Tensor<4>>, relu: bool) -> Tensor<4> {
+        match (&self.packed, &self.weight, &self.bias) {
+            (Some(packed), _, _) => packed_conv2d(x, residual, packed, relu),
+            (None, Some(weight), Some(bias)) => {
+                fused_conv2d(x, weight.val(), bias.val(), residual, &self.options, relu)
+            }
+            (None, _, _) => unreachable!("a conv layer is built with its packed weights or its weight tensors"),
+        }
     }
 
     /// Applies the convolution.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        fused_conv2d(x, self.weight.val(), self.bias.val(), &self.plan, false)
+        self.apply(x, None, false)
     }
 
     /// `relu(conv(x))`, the ReLU fused into the conv.
     pub fn forward_relu(&self, x: Tensor<4>) -> Tensor<4> {
-        fused_conv2d(x, self.weight.val(), self.bias.val(), &self.plan, true)
+        self.apply(x, None, true)
     }
 
     /// `conv(x) + residual`, then ReLU if `relu`, fused into the conv (`residual` has the
     /// output's shape).
     pub fn forward_residual(&self, x: Tensor<4>, residual: Tensor<4>, relu: bool) -> Tensor<4> {
-        fused_conv2d_residual(x, self.weight.val(), self.bias.val(), residual, &self.plan, relu)
+        self.apply(x, Some(residual), relu)
     }
 }

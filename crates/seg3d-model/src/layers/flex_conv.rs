@@ -1,18 +1,18 @@
-//! [`FusedConvBackend`] on flex: seg3d-kernels' channels-last kernels on the weights packed at
-//! load, with the bias, residual and ReLU fused into the store of each output tile.
+//! [`FusedConvBackend::packed_conv2d`] on flex: seg3d-kernels' channels-last kernels on the
+//! weights packed at load, with the bias, residual and ReLU fused into the store of each output
+//! tile. (Flex's [`FusedConvBackend::fused_conv2d`], on weight tensors, is the trait's: Burn's.)
 //!
 //! Burn's tensors stay NCHW to every other op; only their memory changes. The output is written
 //! NHWC and handed back as the permuted view `[n, h, w, c] -> [n, c, h, w]` of that buffer, so
 //! the next conv (or the residual of a block) finds its input already channels-last and reads it
-//! in place. Any other layout is copied to NHWC once, here. Where the kernels do not apply (a
-//! dtype other than f32, a layer not packed), Burn's conv runs instead.
+//! in place. Any other layout is copied to NHWC once, here.
 
 use burn::backend::flex::{Flex, FlexTensor, Layout};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Bytes, DType, Shape};
 use seg3d_kernels::{Epilogue, PackedConv2d};
 
-use super::fused_conv::{ConvPlan, FusedConvBackend, burn_conv};
+use super::fused_conv::FusedConvBackend;
 
 /// `x` (logically NCHW) with its memory channels-last and dense: `x` itself when it already is
 /// (the output of a previous conv), else a copy.
@@ -22,63 +22,65 @@ fn channels_last(x: &FlexTensor) -> FlexTensor {
 }
 
 /// The shape of a rank-4 tensor.
-fn dims4(x: &FlexTensor) -> Option<[usize; 4]> {
+fn dims4(what: &str, x: &FlexTensor) -> Result<[usize; 4], String> {
     let dims = x.layout().shape().to_vec();
-    dims.try_into().ok()
+    dims.try_into().map_err(|d: Vec<usize>| format!("{what} has rank {}, not 4", d.len()))
 }
 
-/// Runs `packed` on `x` with the epilogue, or `None` where the kernels cannot (then the caller
-/// runs Burn's conv, which gives the same result up to rounding).
-fn run(packed: &PackedConv2d, x: &FlexTensor, residual: Option<&FlexTensor>, relu: bool) -> Option<FlexTensor> {
-    if x.dtype() != DType::F32 || residual.is_some_and(|r| r.dtype() != DType::F32) {
-        return None;
+/// The f32 values of a dense tensor.
+fn values<'a>(what: &str, x: &'a FlexTensor) -> Result<&'a [f32], String> {
+    x.as_slice::<f32>().ok_or_else(|| format!("{what} is {:?}, not dense f32", x.dtype()))
+}
+
+/// Runs `packed` on `x` with the epilogue, or says why the input does not fit the layer.
+fn run(packed: &PackedConv2d, x: &FlexTensor, residual: Option<&FlexTensor>, relu: bool) -> Result<FlexTensor, String> {
+    for (what, t) in std::iter::once(("input", x)).chain(residual.map(|r| ("residual", r))) {
+        if t.dtype() != DType::F32 {
+            return Err(format!("{what} is {:?}; the kernels take f32", t.dtype()));
+        }
     }
-    let [n, c, h, w] = dims4(x)?;
+    let [n, c, h, w] = dims4("input", x)?;
     let spec = packed.spec();
     if c != spec.in_channels {
-        return None;
+        return Err(format!("input has {c} channels"));
     }
-    let [ho, wo] = packed.output_hw([h, w]).ok()?;
+    let [ho, wo] = packed.output_hw([h, w]).map_err(|e| e.to_string())?;
     let cout = spec.out_channels;
     let input = channels_last(x);
     let residual = match residual {
-        Some(r) if dims4(r)? != [n, cout, ho, wo] => return None,
+        Some(r) if dims4("residual", r)? != [n, cout, ho, wo] => {
+            return Err(format!("residual is {:?}, the output {:?}", r.layout().shape(), [n, cout, ho, wo]));
+        }
         Some(r) => Some(channels_last(r)),
         None => None,
     };
     let mut out = vec![0.0f32; n * ho * wo * cout];
-    let epilogue = Epilogue { residual: residual.as_ref().and_then(|r| r.as_slice::<f32>()), relu };
-    packed.forward(input.as_slice::<f32>()?, [n, h, w], &mut out, epilogue).ok()?;
+    let residual = residual.as_ref().map(|r| values("residual", r)).transpose()?;
+    let epilogue = Epilogue { residual, relu };
+    packed.forward(values("input", &input)?, [n, h, w], &mut out, epilogue).map_err(|e| e.to_string())?;
     let layout = Layout::contiguous(Shape::from(vec![n, ho, wo, cout]));
-    Some(FlexTensor::new(Bytes::from_elems(out), layout, DType::F32).permute(&[0, 3, 1, 2]))
+    Ok(FlexTensor::new(Bytes::from_elems(out), layout, DType::F32).permute(&[0, 3, 1, 2]))
+}
+
+/// The model's layers are wired so that each conv gets f32 NCHW input of its channel count and
+/// a residual of its output's shape; anything else is a bug in that wiring, reported as such.
+fn run_or_panic(packed: &PackedConv2d, x: &FlexTensor, residual: Option<&FlexTensor>, relu: bool) -> FlexTensor {
+    run(packed, x, residual, relu)
+        .unwrap_or_else(|why| panic!("conv {:?} on flex: {why} (a bug in the model's wiring)", packed.spec()))
 }
 
 impl FusedConvBackend for Flex {
-    fn fused_conv2d(
-        x: FloatTensor<Self>,
-        weight: FloatTensor<Self>,
-        bias: FloatTensor<Self>,
-        plan: &ConvPlan,
-        relu: bool,
-    ) -> FloatTensor<Self> {
-        match plan.packed.as_deref().and_then(|p| run(p, &x, None, relu)) {
-            Some(y) => y,
-            None => burn_conv::<Flex>(x, weight, bias, None, plan, relu),
-        }
+    fn packed_conv2d(x: FloatTensor<Self>, packed: &PackedConv2d, relu: bool) -> FloatTensor<Self> {
+        run_or_panic(packed, &x, None, relu)
     }
 
-    fn fused_conv2d_residual(
+    fn packed_conv2d_residual(
         x: FloatTensor<Self>,
-        weight: FloatTensor<Self>,
-        bias: FloatTensor<Self>,
         residual: FloatTensor<Self>,
-        plan: &ConvPlan,
+        packed: &PackedConv2d,
         relu: bool,
     ) -> FloatTensor<Self> {
-        match plan.packed.as_deref().and_then(|p| run(p, &x, Some(&residual), relu)) {
-            Some(y) => y,
-            None => burn_conv::<Flex>(x, weight, bias, Some(residual), plan, relu),
-        }
+        run_or_panic(packed, &x, Some(&residual), relu)
     }
 }
 
@@ -91,7 +93,7 @@ mod tests {
     use burn::tensor::{Device, Tensor};
     use seg3d_kernels::{Algorithm, ConvSpec, PackOptions, PackedConv2d};
 
-    use crate::layers::fused_conv::{ConvPlan, fused_conv2d, fused_conv2d_residual};
+    use crate::layers::fused_conv::{fused_conv2d, packed_conv2d};
     use crate::transfer::{floats, to_device};
 
     /// Deterministic values in [-1, 1) (a 32-bit LCG).
@@ -162,19 +164,16 @@ mod tests {
         Layer { spec, weight, bias, packed }
     }
 
-    fn plan(l: &Layer, packed: bool) -> ConvPlan {
-        let options = ConvOptions::new([l.spec.stride; 2], [l.spec.padding; 2], [1, 1], 1);
-        ConvPlan { options, packed: packed.then(|| l.packed.clone()) }
-    }
-
+    /// The layer through the packed op (`packed`, flex only) or through Burn's weight tensors.
     fn run(l: &Layer, x: Tensor<4>, r: Option<Tensor<4>>, relu: bool, packed: bool, device: &Device) -> Tensor<4> {
-        let s = l.spec;
-        let weight = to_device(l.weight.clone(), [s.out_channels, s.in_channels, s.kernel, s.kernel], device);
-        let bias = to_device(l.bias.clone(), [s.out_channels], device);
-        match r {
-            Some(r) => fused_conv2d_residual(x, weight, bias, r, &plan(l, packed), relu),
-            None => fused_conv2d(x, weight, bias, &plan(l, packed), relu),
+        if packed {
+            return packed_conv2d(x, r, &l.packed, relu);
         }
+        let s = l.spec;
+        let weight = to_device(l.weight.clone(), s.weight_shape(), device);
+        let bias = to_device(l.bias.clone(), [s.out_channels], device);
+        let options = ConvOptions::new([s.stride; 2], [s.padding; 2], [1, 1], 1);
+        fused_conv2d(x, weight, bias, r, &options, relu)
     }
 
     fn max_abs(v: &[f32]) -> f64 {
@@ -198,8 +197,8 @@ mod tests {
     /// Every algorithm of the kernels through the extension op on flex, chained as in the
     /// model (each conv reads the previous one's channels-last output in place), with the
     /// residual and ReLU epilogues; each layer is within its documented error bound of the
-    /// exact conv of its actual f32 input, and Burn's path (ndarray, and flex without packed
-    /// weights) within the bound of any summation order.
+    /// exact conv of its actual f32 input, and Burn's path (ndarray, and flex on weight
+    /// tensors) within the bound of any summation order.
     #[test]
     fn fused_convs_match_the_exact_conv_within_their_bounds() {
         let (n, h, w) = (2, 13, 10);
@@ -236,11 +235,11 @@ mod tests {
                 let bound = if packed { l.packed.error_bound(x_max, r_max) } else { gemm_bound(&l, x_max, r_max) };
                 check(&format!("{device:?} layer {i} ({:?})", l.packed.algorithm()), &y_host, &exact, bound);
                 if packed {
-                    // Burn's own conv on flex, as the fallback runs it, on the same input.
+                    // Burn's own conv on flex, on weight tensors, on the same input.
                     let x_again = to_device(x_host.clone(), [n, spec.in_channels, dims[1], dims[2]], &device);
                     let r_again = residual.clone().map(|r| to_device(r, [n, spec.out_channels, ho, wo], &device));
-                    let fallback = floats(run(&l, x_again, r_again, relu, false, &device)).expect("reads back");
-                    check(&format!("flex fallback layer {i}"), &fallback, &exact, gemm_bound(&l, x_max, r_max));
+                    let burn = floats(run(&l, x_again, r_again, relu, false, &device)).expect("reads back");
+                    check(&format!("flex Burn conv layer {i}"), &burn, &exact, gemm_bound(&l, x_max, r_max));
                 }
                 x_host = y_host;
                 dims = [n, ho, wo];

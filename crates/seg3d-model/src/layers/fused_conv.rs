@@ -1,15 +1,17 @@
-//! The model's one convolution op, a Burn backend extension ([`FusedConvBackend`], generated
-//! for [`Dispatch`] by `#[backend_extension]`): `conv + bias`, then an optional residual add,
-//! then an optional ReLU, as one call.
+//! The model's convolution ops, a Burn backend extension ([`FusedConvBackend`], generated for
+//! [`Dispatch`] by `#[backend_extension]`): `conv + bias`, then an optional residual add, then
+//! an optional ReLU, as one call.
 //!
-//! On flex it runs seg3d-kernels' NHWC kernels on weights packed once at load
-//! ([`ConvPlan::packed`], see `flex_conv.rs`); ndarray and wgpu (the cubecl backend) keep Burn's
-//! `conv2d` followed by the add and the ReLU (the trait's default bodies).
+//! Two ops, one per way a layer holds its weights:
+//! - [`FusedConvBackend::fused_conv2d`] takes Burn tensors of the weights: ndarray and wgpu
+//!   (the cubecl backend) run Burn's `conv2d` followed by the add and the ReLU (the trait's
+//!   default body), and so does flex wherever it is given tensors;
+//! - [`FusedConvBackend::packed_conv2d`] takes only the weights packed once at load for
+//!   seg3d-kernels ([`PackedConv2d`], see `flex_conv.rs`): flex's path. A layer loaded on flex
+//!   keeps no other copy of its weights, so the packed weights are the only ones in memory.
 
 // ndarray is deprecated upstream but still one of our backends; the generated dispatch names it.
 #![allow(deprecated)]
-
-use std::sync::Arc;
 
 use burn::backend::ops::ConvOptions;
 use burn::backend::tensor::FloatTensor;
@@ -17,27 +19,16 @@ use burn::backend::{Backend, Dispatch, backend_extension};
 use burn::tensor::Tensor;
 use seg3d_kernels::PackedConv2d;
 
-/// How one conv layer runs: Burn's conv options, and on flex the weights packed for the CPU
-/// kernels (`None` on the other backends).
-#[derive(Debug, Clone)]
-pub struct ConvPlan {
-    /// Stride and padding of Burn's `conv2d` (dilation 1, groups 1).
-    pub options: ConvOptions<2>,
-    /// The weights packed once for seg3d-kernels (flex only).
-    pub packed: Option<Arc<PackedConv2d>>,
-}
-
-/// `conv2d(x, weight, bias)`, then `+ residual`, then ReLU, on Burn's primitives: the fallback
-/// of every backend, and of flex where its kernels do not apply.
-pub(crate) fn burn_conv<B: Backend>(
+/// `conv2d(x, weight, bias)`, then `+ residual`, then ReLU, on Burn's primitives.
+fn burn_conv<B: Backend>(
     x: FloatTensor<B>,
     weight: FloatTensor<B>,
     bias: FloatTensor<B>,
     residual: Option<FloatTensor<B>>,
-    plan: &ConvPlan,
+    options: &ConvOptions<2>,
     relu: bool,
 ) -> FloatTensor<B> {
-    let mut y = B::conv2d(x, weight, Some(bias), plan.options.clone());
+    let mut y = B::conv2d(x, weight, Some(bias), options.clone());
     if let Some(r) = residual {
         y = B::float_add(y, r);
     }
@@ -45,65 +36,90 @@ pub(crate) fn burn_conv<B: Backend>(
 }
 
 /// A convolution with its epilogue fused: `y = conv(x, weight) + bias`, then `y += residual`
-/// (the `_residual` form), then `y = max(y, 0)` if `relu`. Tensors are NCHW as everywhere in
-/// Burn; on flex the output's memory is channels-last (a permuted view), which the next conv
-/// reads without a copy.
+/// (of the output's shape) if given, then `y = max(y, 0)` if `relu`. Tensors are NCHW as
+/// everywhere in Burn; on flex the packed op's output memory is channels-last (a permuted
+/// view), which the next conv reads without a copy.
+///
+/// Each op comes in two forms, without and with the residual (`_residual`), since an extension
+/// op's tensor arguments cannot be optional.
 #[backend_extension(Flex, NdArray, Cube)]
 pub trait FusedConvBackend: Backend {
-    /// Conv, bias, optional ReLU.
+    /// The conv on Burn tensors of its OIHW `weight` and its `bias`, with `options` (stride
+    /// and padding; dilation 1, groups 1).
     fn fused_conv2d(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
-        plan: &ConvPlan,
+        options: &ConvOptions<2>,
         relu: bool,
     ) -> FloatTensor<Self> {
-        burn_conv::<Self>(x, weight, bias, None, plan, relu)
+        burn_conv::<Self>(x, weight, bias, None, options, relu)
     }
 
-    /// Conv, bias, `+ residual` (of the output's shape), optional ReLU.
+    /// [`FusedConvBackend::fused_conv2d`] with `+ residual` before the ReLU.
     fn fused_conv2d_residual(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
         residual: FloatTensor<Self>,
-        plan: &ConvPlan,
+        options: &ConvOptions<2>,
         relu: bool,
     ) -> FloatTensor<Self> {
-        burn_conv::<Self>(x, weight, bias, Some(residual), plan, relu)
+        burn_conv::<Self>(x, weight, bias, Some(residual), options, relu)
     }
+
+    /// The conv on the weights packed for seg3d-kernels. Only flex runs these kernels, and
+    /// only layers loaded on flex pack their weights ([`crate::layers::conv`]), so no other
+    /// backend is ever handed packed weights.
+    fn packed_conv2d(x: FloatTensor<Self>, packed: &PackedConv2d, relu: bool) -> FloatTensor<Self> {
+        let _ = (x, relu);
+        not_flex(packed)
+    }
+
+    /// [`FusedConvBackend::packed_conv2d`] with `+ residual` before the ReLU.
+    fn packed_conv2d_residual(
+        x: FloatTensor<Self>,
+        residual: FloatTensor<Self>,
+        packed: &PackedConv2d,
+        relu: bool,
+    ) -> FloatTensor<Self> {
+        let _ = (x, residual, relu);
+        not_flex(packed)
+    }
+}
+
+/// The packed ops' body on the backends that never get packed weights.
+fn not_flex(packed: &PackedConv2d) -> ! {
+    unreachable!("weights packed for the CPU kernels reached a backend other than flex ({:?})", packed.spec())
 }
 
 impl FusedConvBackend for burn::backend::NdArray {}
 
 impl FusedConvBackend for burn::backend::Cube {}
 
-/// [`FusedConvBackend::fused_conv2d`] on high-level tensors.
-pub(crate) fn fused_conv2d(x: Tensor<4>, weight: Tensor<4>, bias: Tensor<1>, plan: &ConvPlan, relu: bool) -> Tensor<4> {
-    Tensor::from_dispatch(<Dispatch as FusedConvBackend>::fused_conv2d(
-        x.into_dispatch(),
-        weight.into_dispatch(),
-        bias.into_dispatch(),
-        plan,
-        relu,
-    ))
-}
-
-/// [`FusedConvBackend::fused_conv2d_residual`] on high-level tensors.
-pub(crate) fn fused_conv2d_residual(
+/// [`FusedConvBackend::fused_conv2d`] (or `_residual`) on high-level tensors.
+pub(crate) fn fused_conv2d(
     x: Tensor<4>,
     weight: Tensor<4>,
     bias: Tensor<1>,
-    residual: Tensor<4>,
-    plan: &ConvPlan,
+    residual: Option<Tensor<4>>,
+    options: &ConvOptions<2>,
     relu: bool,
 ) -> Tensor<4> {
-    Tensor::from_dispatch(<Dispatch as FusedConvBackend>::fused_conv2d_residual(
-        x.into_dispatch(),
-        weight.into_dispatch(),
-        bias.into_dispatch(),
-        residual.into_dispatch(),
-        plan,
-        relu,
-    ))
+    let (x, weight, bias) = (x.into_dispatch(), weight.into_dispatch(), bias.into_dispatch());
+    Tensor::from_dispatch(match residual {
+        Some(r) => {
+            <Dispatch as FusedConvBackend>::fused_conv2d_residual(x, weight, bias, r.into_dispatch(), options, relu)
+        }
+        None => <Dispatch as FusedConvBackend>::fused_conv2d(x, weight, bias, options, relu),
+    })
+}
+
+/// [`FusedConvBackend::packed_conv2d`] (or `_residual`) on high-level tensors (flex tensors only).
+pub(crate) fn packed_conv2d(x: Tensor<4>, residual: Option<Tensor<4>>, packed: &PackedConv2d, relu: bool) -> Tensor<4> {
+    let x = x.into_dispatch();
+    Tensor::from_dispatch(match residual {
+        Some(r) => <Dispatch as FusedConvBackend>::packed_conv2d_residual(x, r.into_dispatch(), packed, relu),
+        None => <Dispatch as FusedConvBackend>::packed_conv2d(x, packed, relu),
+    })
 }
