@@ -1,18 +1,28 @@
-//! A fully connected layer loaded from a PyTorch `nn.Linear` (weight `[out, in]`, transposed
-//! once at load time to Burn's `[in, out]`).
+//! A fully connected layer loaded from a PyTorch `nn.Linear` (weight `[out, in]`) or a
+//! kernel-size-1 `nn.Conv1d`. On flex it runs as a 1x1 convolution over the rows on weights
+//! packed once at load for seg3d-kernels (PyTorch's `[out, in]` is the OIHW layout of that
+//! conv), with the bias and the ReLU fused; elsewhere on Burn tensors of its weights, transposed
+//! once at load to Burn's `[in, out]`. Either way the weights are held once.
+
+use std::sync::Arc;
 
 use burn::module::{Module, Param};
+use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
+use seg3d_kernels::{ConvSpec, PackedConv2d};
 
 use crate::error::Result;
+use crate::layers::fused_conv::packed_conv2d;
 use crate::transfer::to_device;
 use crate::weights::WeightScope;
 
 /// `y = x W + b`.
 #[derive(Module, Debug)]
 pub struct LinearLayer {
-    weight: Param<Tensor<2>>,
-    bias: Param<Tensor<1>>,
+    weight: Option<Param<Tensor<2>>>,
+    bias: Option<Param<Tensor<1>>>,
+    #[module(skip)]
+    packed: Option<Arc<PackedConv2d>>,
 }
 
 impl LinearLayer {
@@ -36,32 +46,78 @@ impl LinearLayer {
         device: &Device,
     ) -> Result<Self> {
         let b = w.host("bias", &[outputs])?;
-        let mut t = vec![0.0f32; weight.len()];
-        for o in 0..outputs {
-            for i in 0..inputs {
-                t[i * outputs + o] = weight[o * inputs + i];
-            }
+        if *device == Device::flex() {
+            let spec = ConvSpec::same(inputs, outputs, 1, 1);
+            let packed = Arc::new(PackedConv2d::new(&weight, &b, spec)?);
+            return Ok(LinearLayer { weight: None, bias: None, packed: Some(packed) });
         }
         Ok(LinearLayer {
-            weight: Param::from_tensor(to_device(t, [inputs, outputs], device)),
-            bias: Param::from_tensor(to_device(b, [outputs], device)),
+            weight: Some(Param::from_tensor(to_device(
+                transposed(&weight, outputs, inputs),
+                [inputs, outputs],
+                device,
+            ))),
+            bias: Some(Param::from_tensor(to_device(b, [outputs], device))),
+            packed: None,
         })
     }
 
-    /// The layer applied to the concatenation `[x, extra]` along the features, without
-    /// building it: `x W[..a] + extra W[a..] + b` with `a` the width of `x` (the same sums, split
-    /// in two products, saving the copy of every row that the concatenation costs).
-    pub fn forward_concat(&self, x: Tensor<2>, extra: Tensor<2>) -> Tensor<2> {
-        let [inputs, outputs] = self.weight.dims();
+    /// `x W + b` on `[N, in]`, then ReLU if `relu`.
+    fn apply(&self, x: Tensor<2>, relu_after: bool) -> Tensor<2> {
+        match (&self.packed, &self.weight, &self.bias) {
+            (Some(packed), _, _) => {
+                let [n, inputs] = x.dims();
+                let y = packed_conv2d(x.reshape([n, inputs, 1, 1]), None, packed, relu_after);
+                y.reshape([n, packed.spec().out_channels])
+            }
+            (None, Some(weight), Some(bias)) => {
+                let y = burn::tensor::module::linear(x, weight.val(), Some(bias.val()));
+                if relu_after { relu(y) } else { y }
+            }
+            (None, _, _) => unreachable!("a linear layer is built with its packed weights or its weight tensors"),
+        }
+    }
+
+    /// The layer applied to the concatenation `[x, extra]` along the features, then ReLU if
+    /// `relu_after`. On Burn tensors without building it: `x W[..a] + extra W[a..] + b` with `a`
+    /// the width of `x` (the same sums in two products, saving the copy of every row); on flex
+    /// the rows are concatenated (a copy far cheaper than the product) for one packed GEMM.
+    pub fn forward_concat(&self, x: Tensor<2>, extra: Tensor<2>, relu_after: bool) -> Tensor<2> {
+        let Some(weight) = &self.weight else {
+            return self.apply(Tensor::cat(vec![x, extra], 1), relu_after);
+        };
+        let [inputs, outputs] = weight.dims();
         let a = x.dims()[1];
-        let w = self.weight.val();
+        let w = weight.val();
         let head = w.clone().slice([0..a, 0..outputs]);
         let tail = w.slice([a..inputs, 0..outputs]);
-        burn::tensor::module::linear(x, head, Some(self.bias.val())) + extra.matmul(tail)
+        let y = burn::tensor::module::linear(x, head, self.bias.as_ref().map(Param::val)) + extra.matmul(tail);
+        if relu_after { relu(y) } else { y }
     }
 
     /// Applies the layer to `[N, in]`.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        burn::tensor::module::linear(x, self.weight.val(), Some(self.bias.val()))
+        self.apply(x, false)
     }
+
+    /// `relu(x W + b)`, the ReLU fused on flex.
+    pub fn forward_relu(&self, x: Tensor<2>) -> Tensor<2> {
+        self.apply(x, true)
+    }
+}
+
+/// `[rows, cols]` row-major to `[cols, rows]`, in cache-sized blocks.
+fn transposed(m: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    const B: usize = 32;
+    let mut t = vec![0.0f32; m.len()];
+    for r0 in (0..rows).step_by(B) {
+        for c0 in (0..cols).step_by(B) {
+            for r in r0..(r0 + B).min(rows) {
+                for c in c0..(c0 + B).min(cols) {
+                    t[c * rows + r] = m[r * cols + c];
+                }
+            }
+        }
+    }
+    t
 }

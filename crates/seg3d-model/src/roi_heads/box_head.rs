@@ -3,7 +3,6 @@
 //! head's scope: torchvision `fc6`, `fc7`, ...; detectron2 `fc1`, `fc2`, ....
 
 use burn::module::Module;
-use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
 use crate::config::{Flavour, ModelConfig};
@@ -43,7 +42,7 @@ impl BoxHead {
     pub fn forward(&self, pooled: Tensor<4>) -> Tensor<2> {
         let mut x: Tensor<2> = pooled.flatten(1, 3);
         for fc in &self.fcs {
-            x = relu(fc.forward(x));
+            x = fc.forward_relu(x);
         }
         x
     }

@@ -18,7 +18,6 @@
 //! prediction}`, `point_head.*` ([`StandardPointHead`]).
 
 use burn::module::Module;
-use burn::tensor::activation::relu;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{IndexingUpdateOp, InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Int, Tensor};
@@ -128,7 +127,7 @@ impl CoarseMaskHead {
         let x = self.reduce_spatial.forward_relu(x);
         let mut x: Tensor<2> = x.flatten(1, 3);
         for fc in &self.fcs {
-            x = relu(fc.forward(x));
+            x = fc.forward_relu(x);
         }
         let s = self.side;
         self.prediction.forward(x).reshape([d, self.classes, s, s])

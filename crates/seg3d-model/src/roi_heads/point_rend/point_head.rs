@@ -3,7 +3,6 @@
 //! below the head's scope: `fc{1..n}`, `predictor`.
 
 use burn::module::Module;
-use burn::tensor::activation::relu;
 use burn::tensor::{Device, Tensor};
 
 use crate::config::PointRendConfig;
@@ -51,10 +50,11 @@ impl StandardPointHead {
         let mut x = fine_rows;
         let mut with_coarse = true;
         for fc in &self.fcs {
-            x = relu(if with_coarse { fc.forward_concat(x, coarse_rows.clone()) } else { fc.forward(x) });
+            x = if with_coarse { fc.forward_concat(x, coarse_rows.clone(), true) } else { fc.forward_relu(x) };
             with_coarse = self.coarse_pred_each_layer;
         }
-        let out = if with_coarse { self.predictor.forward_concat(x, coarse_rows) } else { self.predictor.forward(x) };
+        let out =
+            if with_coarse { self.predictor.forward_concat(x, coarse_rows, false) } else { self.predictor.forward(x) };
         out.reshape([d, p, k]).swap_dims(1, 2)
     }
 }
