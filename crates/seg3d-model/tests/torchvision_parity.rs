@@ -20,10 +20,10 @@
 
 use seg3d_model::{MaskHead, MaskRcnn, RawDetection, RgbImage, floats};
 use seg3d_testkit::parity::{
-    DENSE_TOL, ProposalScores, check_dense, end_to_end, image_for, match_detections, proposals_match,
+    ProposalScores, check_dense, check_probabilities, end_to_end, image_for, match_detections, proposals_match,
     rpn_matches_under_noise,
 };
-use seg3d_testkit::{Fixture, compare, device};
+use seg3d_testkit::{Fixture, device};
 
 fn stages(model_name: &str, input: &str) {
     stages_on(model_name, input, "flex");
@@ -66,7 +66,7 @@ fn stages_on(model_name: &str, input: &str, backend: &str) {
         &ref_props,
         &ref_scores,
         scale,
-        ProposalScores::Probabilities,
+        ProposalScores::of(model.config().flavour),
     );
 
     // Box head on the reference proposals.
@@ -116,14 +116,9 @@ fn stages_on(model_name: &str, input: &str, backend: &str) {
         let shape = mp.dims().to_vec();
         check_dense("mask.pooled", &floats(mp.clone()).unwrap(), &shape, &fx, "mask.pooled");
         let (probs, side) = heads.mask_probabilities(&features, &ref_raw, &pre).unwrap();
-        // Probabilities are sigmoids of logits of magnitude L: logits within DENSE_TOL * L move a
-        // probability by at most DENSE_TOL * L / 4, so that is the bound here.
         let labels: Vec<usize> = ref_raw.iter().map(|d| d.label).collect();
         let logits = floats(head.class_logits(mp, &labels)).unwrap();
-        let l = logits.iter().fold(0.0f64, |m, v| m.max(v.abs() as f64));
-        let (err, _) = compare(&probs, &[ref_raw.len(), 1, side, side], &fx.reference("mask.probs"));
-        eprintln!("mask.probs: max abs err {err:.3e}, logit scale {l:.2}, bound {:.3e}", DENSE_TOL * l / 4.0);
-        assert!(err <= DENSE_TOL * l / 4.0, "mask.probs: error {err:.3e} above {:.3e}", DENSE_TOL * l / 4.0);
+        check_probabilities("mask.probs", &probs, &[ref_raw.len(), 1, side, side], &logits, &fx, "mask.probs");
     }
 }
 

@@ -1,7 +1,9 @@
 //! The model's parity checks against the Python references: reference images, dense comparisons, detection
 //! matching and the tolerances they use (each documented where it is defined).
 
-use seg3d_model::{Detection, FeatureMaps, MaskRcnn, PYRAMID_LEVELS, RawDetection, RgbImage, Rpn, RpnCandidates};
+use seg3d_model::{
+    Detection, FeatureMaps, Flavour, MaskRcnn, PYRAMID_LEVELS, RawDetection, RgbImage, Rpn, RpnCandidates,
+};
 
 use crate::{
     Fixture, Reference, box_distance, box_iou, boxes_agree, compare, device, frame_file, load_rgb, unpack_bits,
@@ -27,6 +29,19 @@ pub fn check_dense(what: &str, ours: &[f32], shape: &[usize], fx: &Fixture, name
     eprintln!("{}: {what}: max abs err {err:.3e} (ref |max| {absmax:.3e}, relative {rel:.3e})", fx.path.display());
     assert!(rel <= DENSE_TOL, "{what}: relative error {rel:.3e} > {DENSE_TOL:e}");
     rel
+}
+
+/// Sigmoid probabilities `ours` (of `shape`) against the reference `name`, given the logits
+/// they came from. Probabilities are sigmoids of logits of magnitude `L`: logits within
+/// `DENSE_TOL * L` move a probability by at most `DENSE_TOL * L / 4` (`σ' <= 1/4`), so that is
+/// the bound. Returns the largest absolute error.
+pub fn check_probabilities(what: &str, ours: &[f32], shape: &[usize], logits: &[f32], fx: &Fixture, name: &str) -> f64 {
+    let l = logits.iter().fold(0.0f64, |m, v| m.max(f64::from(v.abs())));
+    let bound = DENSE_TOL * l / 4.0;
+    let (err, _) = compare(ours, shape, &fx.reference(name));
+    eprintln!("{what}: max abs err {err:.3e}, logit scale {l:.2}, bound {bound:.3e}");
+    assert!(err <= bound, "{what}: error {err:.3e} above {bound:.3e}");
+    err
 }
 
 /// Every reference detection matched by one of ours: same label, IoU >= 0.999, score within
@@ -216,6 +231,16 @@ pub enum ProposalScores {
     Logits,
     /// Sigmoids of the objectness logits (torchvision).
     Probabilities,
+}
+
+impl ProposalScores {
+    /// The scores a model of this flavour's RPN gives.
+    pub fn of(flavour: Flavour) -> ProposalScores {
+        match flavour {
+            Flavour::Torchvision => ProposalScores::Probabilities,
+            Flavour::Detectron2 => ProposalScores::Logits,
+        }
+    }
 }
 
 /// RPN proposals against the reference's, aware of near ties instead of counting a share.
@@ -457,7 +482,7 @@ pub fn rpn_matches_under_noise(prefix: &str, model_name: &str, input: &str, leve
                 &fx.boxes("rpn.proposals"),
                 &fx.f32s("rpn.scores"),
                 scale,
-                if prefix == "tv" { ProposalScores::Probabilities } else { ProposalScores::Logits },
+                ProposalScores::of(model.config().flavour),
             )
             .explained
         })
