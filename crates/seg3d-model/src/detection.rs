@@ -22,6 +22,11 @@ pub struct InstanceMask {
 }
 
 impl InstanceMask {
+    /// A mask with no pixel (its box lies outside an image of `image_size = [h, w]`).
+    pub fn empty(image_size: [usize; 2], threshold: f32, inclusive: bool) -> InstanceMask {
+        InstanceMask { image_size, origin: [0, 0], size: [0, 0], probs: Vec::new(), threshold, inclusive }
+    }
+
     /// Probability at pixel `(x, y)` of the image.
     pub fn prob(&self, x: usize, y: usize) -> f32 {
         let [x0, y0] = self.origin;

@@ -39,14 +39,7 @@ pub fn paste_mask_torchvision(
     let y_0 = b[1].max(0);
     let y_1 = (b[3] + 1).min(im_h as i64);
     if x_1 <= x_0 || y_1 <= y_0 {
-        return InstanceMask {
-            image_size,
-            origin: [0, 0],
-            size: [0, 0],
-            probs: Vec::new(),
-            threshold,
-            inclusive: false,
-        };
+        return InstanceMask::empty(image_size, threshold, false);
     }
     let th = linear_taps(padded_side, h);
     let tw = linear_taps(padded_side, w);
@@ -88,14 +81,7 @@ pub fn paste_mask_detectron2(
     let x1_int = ((bbox[2].ceil() + 1.0).min(im_w as f32)).max(0.0) as usize;
     let y1_int = ((bbox[3].ceil() + 1.0).min(im_h as f32)).max(0.0) as usize;
     if x1_int <= x0_int || y1_int <= y0_int {
-        return InstanceMask {
-            image_size,
-            origin: [0, 0],
-            size: [0, 0],
-            probs: Vec::new(),
-            threshold,
-            inclusive: true,
-        };
+        return InstanceMask::empty(image_size, threshold, true);
     }
     let half = m as f32 / 2.0;
     // Source coordinate of each output column / row: g = (c - x0) / (x1 - x0) * 2 - 1, then
