@@ -6,6 +6,7 @@
 use image::RgbImage;
 use seg3d_lift::{Camera, ColorImage, LiftedFrame, ObjectSize, ShapeHint};
 
+use crate::error::{Error, Result};
 use crate::render::{draw_label, palette};
 
 /// The eight corners of the measured box, camera frame: the footprint's four corners, then the
@@ -97,12 +98,15 @@ fn draw_line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), color: [u8; 3]) {
 }
 
 /// The colour image with every measured object's box and sizes drawn on it, in the
-/// instance's colour (as in the overlay).
-pub fn size_figure(color: &ColorImage, camera: &Camera, lifted: &LiftedFrame) -> RgbImage {
+/// instance's colour (as in the overlay). [`Error::Input`] if `color`'s pixels do not fill
+/// its width and height.
+pub fn size_figure(color: &ColorImage, camera: &Camera, lifted: &LiftedFrame) -> Result<RgbImage> {
     const EDGES: [(usize, usize); 12] =
         [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)];
-    let mut img = RgbImage::from_raw(color.width(), color.height(), color.as_bytes().to_vec())
-        .expect("a ColorImage holds width * height RGB pixels");
+    let (w, h) = (color.width(), color.height());
+    let mut img = RgbImage::from_raw(w, h, color.as_bytes().to_vec()).ok_or_else(|| {
+        Error::Input(format!("colour image of {w}x{h} holds {} bytes, not {}", color.as_bytes().len(), 3 * w * h))
+    })?;
     let mut labels = Vec::new();
     for inst in &lifted.instances {
         let (Some(size), color) = (&inst.size, palette(inst.index)) else { continue };
@@ -135,5 +139,5 @@ pub fn size_figure(color: &ColorImage, camera: &Camera, lifted: &LiftedFrame) ->
     for (text, x, y, color) in labels {
         draw_label(&mut img, &text, x, y, color);
     }
-    img
+    Ok(img)
 }

@@ -184,7 +184,7 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
             }
         };
         if write {
-            let figure = seg3d::size_figure::size_figure(&frame.color, &frame.camera, &lifted);
+            let figure = seg3d::size_figure::size_figure(&frame.color, &frame.camera, &lifted)?;
             outputs::save_png(&a.out.join("sizes.png"), &figure)?;
             written += 1;
             first_timings = timings;
