@@ -78,6 +78,18 @@ impl HostWindow {
         Some(HostWindow { table, channels: c, width: w, window })
     }
 
+    /// A whole `rows x width` map already on the host, channel-last: `table` holds
+    /// `rows * width` rows of `channels` values.
+    pub fn from_table(table: Vec<f32>, channels: usize, width: usize) -> Self {
+        let rows = table.len() / (channels * width).max(1);
+        HostWindow { table, channels, width, window: [0, rows, 0, width] }
+    }
+
+    /// Values per position.
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+
     /// Whether every non-zero tap reads inside the window.
     pub fn covers(&self, taps: &Taps) -> bool {
         let [y0, y1, x0, x1] = self.window;

@@ -1,8 +1,9 @@
-//! A fully connected layer loaded from a PyTorch `nn.Linear` (weight `[out, in]`) or a
-//! kernel-size-1 `nn.Conv1d`. On flex it runs as a 1x1 convolution over the rows on weights
-//! packed once at load for seg3d-kernels (PyTorch's `[out, in]` is the OIHW layout of that
-//! conv), with the bias and the ReLU fused; elsewhere on Burn tensors of its weights, transposed
-//! once at load to Burn's `[in, out]`. Either way the weights are held once.
+//! A fully connected layer loaded from a PyTorch `nn.Linear` (weight `[out, in]`; the point
+//! head builds its own from kernel-size-1 `nn.Conv1d`s). On flex it runs as a 1x1 convolution
+//! over the rows on weights packed once at load for seg3d-kernels (PyTorch's `[out, in]` is the
+//! OIHW layout of that conv), with the bias, a residual and the ReLU fused; elsewhere on Burn
+//! tensors of its weights, transposed once at load to Burn's `[in, out]`. Either way the
+//! weights are held once.
 
 use std::sync::Arc;
 
@@ -32,12 +33,6 @@ impl LinearLayer {
         Self::from_host(w, weight, inputs, outputs, device)
     }
 
-    /// Loads a kernel-size-1 `nn.Conv1d` (`weight` `[out, in, 1]`) as a linear layer.
-    pub fn load_conv1d(w: &WeightScope<'_>, inputs: usize, outputs: usize, device: &Device) -> Result<Self> {
-        let weight = w.host("weight", &[outputs, inputs, 1])?;
-        Self::from_host(w, weight, inputs, outputs, device)
-    }
-
     fn from_host(
         w: &WeightScope<'_>,
         weight: Vec<f32>,
@@ -46,6 +41,11 @@ impl LinearLayer {
         device: &Device,
     ) -> Result<Self> {
         let b = w.host("bias", &[outputs])?;
+        Self::from_weights(weight, b, inputs, outputs, device)
+    }
+
+    /// The layer of host `weight` `[outputs, inputs]` (PyTorch's layout) and `b` `[outputs]`.
+    pub fn from_weights(weight: Vec<f32>, b: Vec<f32>, inputs: usize, outputs: usize, device: &Device) -> Result<Self> {
         if *device == Device::flex() {
             let spec = ConvSpec::same(inputs, outputs, 1, 1);
             let packed = Arc::new(PackedConv2d::new(&weight, &b, spec)?);
@@ -62,47 +62,40 @@ impl LinearLayer {
         })
     }
 
-    /// `x W + b` on `[N, in]`, then ReLU if `relu`.
-    fn apply(&self, x: Tensor<2>, relu_after: bool) -> Tensor<2> {
+    /// `x W + b` on `[N, in]`, then `+ residual` (`[N, out]`) if given, then ReLU if `relu`.
+    fn apply(&self, x: Tensor<2>, residual: Option<Tensor<2>>, relu_after: bool) -> Tensor<2> {
         match (&self.packed, &self.weight, &self.bias) {
             (Some(packed), _, _) => {
                 let [n, inputs] = x.dims();
-                let y = packed_conv2d(x.reshape([n, inputs, 1, 1]), None, packed, relu_after);
-                y.reshape([n, packed.spec().out_channels])
+                let outputs = packed.spec().out_channels;
+                let residual = residual.map(|r| r.reshape([n, outputs, 1, 1]));
+                let y = packed_conv2d(x.reshape([n, inputs, 1, 1]), residual, packed, relu_after);
+                y.reshape([n, outputs])
             }
             (None, Some(weight), Some(bias)) => {
-                let y = burn::tensor::module::linear(x, weight.val(), Some(bias.val()));
+                let mut y = burn::tensor::module::linear(x, weight.val(), Some(bias.val()));
+                if let Some(r) = residual {
+                    y = y + r;
+                }
                 if relu_after { relu(y) } else { y }
             }
             (None, _, _) => unreachable!("a linear layer is built with its packed weights or its weight tensors"),
         }
     }
 
-    /// The layer applied to the concatenation `[x, extra]` along the features, then ReLU if
-    /// `relu_after`. On Burn tensors without building it: `x W[..a] + extra W[a..] + b` with `a`
-    /// the width of `x` (the same sums in two products, saving the copy of every row); on flex
-    /// the rows are concatenated (a copy far cheaper than the product) for one packed GEMM.
-    pub fn forward_concat(&self, x: Tensor<2>, extra: Tensor<2>, relu_after: bool) -> Tensor<2> {
-        let Some(weight) = &self.weight else {
-            return self.apply(Tensor::cat(vec![x, extra], 1), relu_after);
-        };
-        let [inputs, outputs] = weight.dims();
-        let a = x.dims()[1];
-        let w = weight.val();
-        let head = w.clone().slice([0..a, 0..outputs]);
-        let tail = w.slice([a..inputs, 0..outputs]);
-        let y = burn::tensor::module::linear(x, head, self.bias.as_ref().map(Param::val)) + extra.matmul(tail);
-        if relu_after { relu(y) } else { y }
-    }
-
     /// Applies the layer to `[N, in]`.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        self.apply(x, false)
+        self.apply(x, None, false)
     }
 
     /// `relu(x W + b)`, the ReLU fused on flex.
     pub fn forward_relu(&self, x: Tensor<2>) -> Tensor<2> {
-        self.apply(x, true)
+        self.apply(x, None, true)
+    }
+
+    /// `x W + b + residual` (`[N, out]`), then ReLU if `relu_after`, fused on flex.
+    pub fn forward_residual(&self, x: Tensor<2>, residual: Tensor<2>, relu_after: bool) -> Tensor<2> {
+        self.apply(x, Some(residual), relu_after)
     }
 }
 

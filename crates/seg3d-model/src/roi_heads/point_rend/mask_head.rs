@@ -22,7 +22,7 @@ use burn::tensor::module::interpolate;
 use burn::tensor::ops::{IndexingUpdateOp, InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Int, Tensor};
 
-use super::point_features::{get_uncertain_point_coords_on_grid, point_feature_rows, point_sample, regular_grid};
+use super::point_features::{get_uncertain_point_coords_on_grid, point_feature_rows, regular_grid};
 use super::point_head::StandardPointHead;
 use crate::backbone::FeatureMaps;
 use crate::config::{ModelConfig, PointRendConfig};
@@ -201,11 +201,10 @@ impl PointRendMaskHead {
             t.reshape([d * k, p]).select(0, label_rows.clone()).reshape([d, 1, p])
         };
         // The point head at box-normalised points (host values and their device copy).
+        let projections = self.point_head.project_coarse(&coarse)?;
         let point_logits = |coords_host: &[f32], coords: Tensor<3>| -> Tensor<3> {
-            let [d, p, _] = coords.dims();
             let fine = point_feature_rows(map, boxes, &box_t, coords_host, padded, &device);
-            let coarse_at = point_sample(coarse.clone(), coords.reshape([d, p, 1, 2])).reshape([d, k, p]);
-            self.point_head.forward(fine, coarse_at)
+            self.point_head.forward(fine, &projections, coords, coords_host)
         };
         let (init, steps) = subdivision_schedule(&self.settings);
         let mut steps_trace = Vec::new();

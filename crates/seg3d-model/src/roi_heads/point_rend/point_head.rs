@@ -1,22 +1,111 @@
 //! The point head (detectron2 `StandardPointHead`, `point_head.py`): an MLP over each point's
 //! fine-grained features and the coarse prediction there, as kernel-size-1 `Conv1d`s. Names
 //! below the head's scope: `fc{1..n}`, `predictor`.
+//!
+//! A layer that takes the coarse prediction (the first, and every one when
+//! `coarse_pred_each_layer`) computes `[x, c(p)] W + b = x W_x + c(p) W_c + b`, where `c(p)` is
+//! the coarse prediction bilinearly sampled at point `p`. Sampling is linear, so
+//! `c(p) W_c = (c W_c)(p)`: the coarse prediction (S x S cells per detection, S = 7) is projected
+//! through `W_c` once per detection set, and each point then samples the projection (four
+//! taps per output) instead of multiplying its `K` coarse values by `W_c` (`K` = 80 classes:
+//! about a quarter of the head's multiply-adds, at every subdivision step). The sum is then the
+//! residual of `x W_x + b`, fused into that product's store on flex. One product per layer
+//! covers every detection's points. On the CPU backends the projections are sampled on the
+//! host (each tap one contiguous multiply-add over the channels, the taps shared by every
+//! layer), on the GPU by `grid_sample`.
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
+use super::point_features::point_sample;
 use crate::config::PointRendConfig;
 use crate::error::Result;
+use crate::layers::host_sampling::{HostWindow, Taps, on_host};
 use crate::layers::linear::LinearLayer;
+use crate::transfer::{floats, to_device};
 use crate::weights::WeightScope;
+
+/// One layer of the point MLP.
+#[derive(Module, Debug)]
+struct PointLayer {
+    /// On the fine features (first layer) or the previous layer's output, with the bias.
+    features: LinearLayer,
+    /// On the coarse prediction, without bias; `None` for a layer that does not take it.
+    coarse: Option<LinearLayer>,
+}
+
+impl PointLayer {
+    /// `fc` of `inputs` features (plus `classes` coarse values when `with_coarse`, the last
+    /// columns of the weight, as detectron2 concatenates them) to `outputs`.
+    fn load(
+        w: &WeightScope<'_>,
+        inputs: usize,
+        classes: usize,
+        with_coarse: bool,
+        outputs: usize,
+        device: &Device,
+    ) -> Result<Self> {
+        let all = inputs + if with_coarse { classes } else { 0 };
+        let weight = w.host("weight", &[outputs, all, 1])?;
+        let bias = w.host("bias", &[outputs])?;
+        let columns = |range: std::ops::Range<usize>| -> Vec<f32> {
+            weight.chunks_exact(all).flat_map(|row| row[range.clone()].iter().copied()).collect()
+        };
+        let features = LinearLayer::from_weights(columns(0..inputs), bias, inputs, outputs, device)?;
+        let coarse = if with_coarse {
+            Some(LinearLayer::from_weights(columns(inputs..all), vec![0.0; outputs], classes, outputs, device)?)
+        } else {
+            None
+        };
+        Ok(PointLayer { features, coarse })
+    }
+}
+
+/// One layer's projection of the coarse prediction (see the module header).
+enum Projection {
+    /// Rows `[D * S * S, out]` on the host, as a map `D * S` rows high and `S` wide.
+    Host(HostWindow),
+    /// `[D, out, S, S]` on the device (boxed: a `Tensor` is a large value).
+    Device(Box<Tensor<4>>),
+}
+
+/// The coarse prediction projected through each layer's coarse weights (`None` for a layer
+/// that does not take it), and the grid side `S`.
+pub struct CoarseProjections {
+    layers: Vec<Option<Projection>>,
+    side: usize,
+}
+
+/// Bilinear taps (grid_sample, `align_corners = false`, zeros outside) of box-normalised
+/// `coords` (`D * P` x-y pairs) on each detection's `side x side` grid, the grids stacked
+/// vertically (detection `d` owns rows `d * side..(d + 1) * side`).
+fn grid_taps(coords: &[f32], detections: usize, side: usize) -> Taps {
+    let per = coords.len() / 2 / detections.max(1);
+    let s = side as f32;
+    let mut taps = Taps::new();
+    for (i, pt) in coords.chunks_exact(2).enumerate() {
+        let d = i / per.max(1);
+        let (x, y) = (pt[0] * s - 0.5, pt[1] * s - 0.5);
+        let (x0, y0) = (x.floor(), y.floor());
+        let (lx, ly) = (x - x0, y - y0);
+        for (yy, wy) in [(y0, 1.0 - ly), (y0 + 1.0, ly)] {
+            for (xx, wx) in [(x0, 1.0 - lx), (x0 + 1.0, lx)] {
+                let inside = yy >= 0.0 && yy < s && xx >= 0.0 && xx < s;
+                taps.index.push(if inside { (d * side + yy as usize) * side + xx as usize } else { 0 });
+                taps.weight.push(if inside { wy * wx } else { 0.0 });
+            }
+        }
+        taps.close_output();
+    }
+    taps
+}
 
 /// The point MLP.
 #[derive(Module, Debug)]
 pub struct StandardPointHead {
-    fcs: Vec<LinearLayer>,
-    predictor: LinearLayer,
+    fcs: Vec<PointLayer>,
+    predictor: PointLayer,
     classes: usize,
-    coarse_pred_each_layer: bool,
 }
 
 impl StandardPointHead {
@@ -29,32 +118,120 @@ impl StandardPointHead {
         device: &Device,
     ) -> Result<Self> {
         let mut fcs = Vec::new();
-        let mut inputs = channels + classes;
+        let mut inputs = channels;
+        let mut with_coarse = true;
         for i in 1..=pr.point_num_fc {
-            fcs.push(LinearLayer::load_conv1d(&w.pp(format!("fc{i}")), inputs, pr.point_fc_dim, device)?);
-            inputs = pr.point_fc_dim + if pr.point_coarse_pred_each_layer { classes } else { 0 };
+            fcs.push(PointLayer::load(&w.pp(format!("fc{i}")), inputs, classes, with_coarse, pr.point_fc_dim, device)?);
+            inputs = pr.point_fc_dim;
+            with_coarse = pr.point_coarse_pred_each_layer;
         }
-        let predictor = LinearLayer::load_conv1d(&w.pp("predictor"), inputs, classes, device)?;
-        Ok(StandardPointHead { fcs, predictor, classes, coarse_pred_each_layer: pr.point_coarse_pred_each_layer })
+        let predictor = PointLayer::load(&w.pp("predictor"), inputs, classes, with_coarse, classes, device)?;
+        Ok(StandardPointHead { fcs, predictor, classes })
     }
 
-    /// Point logits `[D, K, P]` from fine-feature rows `[D * P, C]` and the coarse prediction
-    /// at the points, `coarse [D, K, P]`.
-    pub fn forward(&self, fine_rows: Tensor<2>, coarse: Tensor<3>) -> Tensor<3> {
-        let [d, _, p] = coarse.dims();
-        let k = self.classes;
-        let coarse_rows = coarse.swap_dims(1, 2).reshape([d * p, k]);
-        // The first layer's input is `[fine, coarse]`, and so is every later one's when
-        // `coarse_pred_each_layer` (detectron2 concatenates the coarse prediction there); the
-        // layers take the two parts apart instead of concatenating.
+    /// The projections of the coarse prediction `coarse [D, K, S, S]` that [`Self::forward`]
+    /// samples, once for all subdivision steps.
+    pub fn project_coarse(&self, coarse: &Tensor<4>) -> Result<CoarseProjections> {
+        let [d, k, s, _] = coarse.dims();
+        let host = on_host(&coarse.device());
+        let rows = coarse.clone().permute([0, 2, 3, 1]).reshape([d * s * s, k]);
+        let layers = self.fcs.iter().chain(std::iter::once(&self.predictor));
+        let layers = layers
+            .map(|l| {
+                l.coarse
+                    .as_ref()
+                    .map(|c| {
+                        let y = c.forward(rows.clone());
+                        let out = y.dims()[1];
+                        Ok(if host {
+                            Projection::Host(HostWindow::from_table(floats(y)?, out, s))
+                        } else {
+                            Projection::Device(Box::new(y.reshape([d, s, s, out]).permute([0, 3, 1, 2])))
+                        })
+                    })
+                    .transpose()
+            })
+            .collect::<Result<_>>()?;
+        Ok(CoarseProjections { layers, side: s })
+    }
+
+    /// Point logits `[D, K, P]` from fine-feature rows `[D * P, C]` at the box-normalised
+    /// points `coords [D, P, 2]` (`coords_host`, their host values), with the coarse
+    /// prediction's projections.
+    pub fn forward(
+        &self,
+        fine_rows: Tensor<2>,
+        coarse: &CoarseProjections,
+        coords: Tensor<3>,
+        coords_host: &[f32],
+    ) -> Tensor<3> {
+        let [d, p, _] = coords.dims();
+        let device = coords.device();
+        let coords = coords.reshape([d, p, 1, 2]);
+        // The host taps of the points, built once for every layer that samples on the host.
+        let taps = std::cell::OnceCell::new();
+        // The coarse term of a layer at the points, as rows `[D * P, out]`.
+        let at_points = |projection: &Projection| -> Tensor<2> {
+            match projection {
+                Projection::Host(table) => {
+                    let rows = table.apply(taps.get_or_init(|| grid_taps(coords_host, d, coarse.side)));
+                    to_device(rows, [d * p, table.channels()], &device)
+                }
+                Projection::Device(t) => {
+                    let out = t.dims()[1];
+                    point_sample((**t).clone(), coords.clone())
+                        .reshape([d, out, p])
+                        .swap_dims(1, 2)
+                        .reshape([d * p, out])
+                }
+            }
+        };
+        let apply = |layer: &PointLayer, projection: &Option<Projection>, x: Tensor<2>, relu: bool| match projection {
+            Some(pr) => layer.features.forward_residual(x, at_points(pr), relu),
+            None if relu => layer.features.forward_relu(x),
+            None => layer.features.forward(x),
+        };
         let mut x = fine_rows;
-        let mut with_coarse = true;
-        for fc in &self.fcs {
-            x = if with_coarse { fc.forward_concat(x, coarse_rows.clone(), true) } else { fc.forward_relu(x) };
-            with_coarse = self.coarse_pred_each_layer;
+        for (layer, projection) in self.fcs.iter().zip(&coarse.layers) {
+            x = apply(layer, projection, x, true);
         }
-        let out =
-            if with_coarse { self.predictor.forward_concat(x, coarse_rows, false) } else { self.predictor.forward(x) };
-        out.reshape([d, p, k]).swap_dims(1, 2)
+        let out = apply(&self.predictor, &coarse.layers[self.fcs.len()], x, false);
+        out.reshape([d, p, self.classes]).swap_dims(1, 2)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::tensor::Device;
+
+    use super::*;
+
+    /// The host taps read each detection's own grid exactly as `grid_sample` (bilinear,
+    /// `align_corners = false`, zeros outside) does, at cell centres, between cells and past
+    /// the edges, where half or three quarters of a point's taps fall outside the grid.
+    #[test]
+    fn host_taps_sample_each_grid_as_grid_sample_does() {
+        let device = Device::flex();
+        let (d, s, c) = (2, 7, 5);
+        let table: Vec<f32> = (0..d * s * s * c).map(|i| (i * 37 % 101) as f32 / 50.0 - 1.0).collect();
+        let points = [[0.0, 0.0], [1.0, 1.0], [0.03, 0.97], [0.5, 0.5], [1.0 / 14.0, 3.0 / 14.0], [0.31, 0.77]];
+        let coords: Vec<f32> = (0..d).flat_map(|_| points.iter().flatten().copied()).collect();
+        let p = points.len();
+        let host = HostWindow::from_table(table.clone(), c, s).apply(&grid_taps(&coords, d, s));
+        let maps = to_device(table, [d, s, s, c], &device).permute([0, 3, 1, 2]);
+        let sampled = floats(point_sample(maps, to_device(coords, [d, p, 1, 2], &device))).expect("reads back");
+        for di in 0..d {
+            for pi in 0..p {
+                for ci in 0..c {
+                    let (h, g) = (host[(di * p + pi) * c + ci], sampled[(di * c + ci) * p + pi]);
+                    assert!(
+                        (h - g).abs() <= 1e-6,
+                        "detection {di}, point {pi}, channel {ci}: host {h}, grid_sample {g}"
+                    );
+                }
+            }
+        }
+        // A corner point sees a quarter of its cell: a quarter of the corner value, -1.
+        assert!((host[0] + 0.25).abs() <= 1e-6, "corner of detection 0, channel 0: {}", host[0]);
     }
 }
