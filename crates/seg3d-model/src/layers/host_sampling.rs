@@ -39,6 +39,21 @@ impl Taps {
         self.offsets.push(self.index.len());
     }
 
+    /// Adds the four bilinear taps of position `(x, y)` (in pixels of a `w` x `h` map whose
+    /// first row is `row0` of the flat index space, zero outside the map; `grid_sample`'s
+    /// arithmetic) to the current output.
+    pub fn push_bilinear(&mut self, x: f32, y: f32, [w, h]: [usize; 2], row0: usize) {
+        let (x0, y0) = (x.floor(), y.floor());
+        let (lx, ly) = (x - x0, y - y0);
+        for (yy, wy) in [(y0, 1.0 - ly), (y0 + 1.0, ly)] {
+            for (xx, wx) in [(x0, 1.0 - lx), (x0 + 1.0, lx)] {
+                let inside = yy >= 0.0 && yy < h as f32 && xx >= 0.0 && xx < w as f32;
+                self.index.push(if inside { (row0 + yy as usize) * w + xx as usize } else { 0 });
+                self.weight.push(if inside { wy * wx } else { 0.0 });
+            }
+        }
+    }
+
     /// Number of outputs.
     pub fn outputs(&self) -> usize {
         self.offsets.len() - 1

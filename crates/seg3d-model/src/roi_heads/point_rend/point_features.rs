@@ -100,15 +100,7 @@ fn point_feature_rows_host(
             let (gx, gy) = (ix * 2.0 - 1.0, iy * 2.0 - 1.0);
             let x = ((gx + 1.0) * w as f32 - 1.0) / 2.0;
             let y = ((gy + 1.0) * h as f32 - 1.0) / 2.0;
-            let (x0, y0) = (x.floor(), y.floor());
-            let (lx, ly) = (x - x0, y - y0);
-            for (yy, wy) in [(y0, 1.0 - ly), (y0 + 1.0, ly)] {
-                for (xx, wx) in [(x0, 1.0 - lx), (x0 + 1.0, lx)] {
-                    let inside = yy >= 0.0 && yy < h as f32 && xx >= 0.0 && xx < w as f32;
-                    taps.index.push(if inside { yy as usize * w + xx as usize } else { 0 });
-                    taps.weight.push(if inside { wy * wx } else { 0.0 });
-                }
-            }
+            taps.push_bilinear(x, y, [w, h], 0);
             taps.close_output();
         }
     }

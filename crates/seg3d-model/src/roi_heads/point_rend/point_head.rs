@@ -85,16 +85,7 @@ fn grid_taps(coords: &[f32], detections: usize, side: usize) -> Taps {
     let mut taps = Taps::new();
     for (i, pt) in coords.chunks_exact(2).enumerate() {
         let d = i / per.max(1);
-        let (x, y) = (pt[0] * s - 0.5, pt[1] * s - 0.5);
-        let (x0, y0) = (x.floor(), y.floor());
-        let (lx, ly) = (x - x0, y - y0);
-        for (yy, wy) in [(y0, 1.0 - ly), (y0 + 1.0, ly)] {
-            for (xx, wx) in [(x0, 1.0 - lx), (x0 + 1.0, lx)] {
-                let inside = yy >= 0.0 && yy < s && xx >= 0.0 && xx < s;
-                taps.index.push(if inside { (d * side + yy as usize) * side + xx as usize } else { 0 });
-                taps.weight.push(if inside { wy * wx } else { 0.0 });
-            }
-        }
+        taps.push_bilinear(pt[0] * s - 0.5, pt[1] * s - 0.5, [side, side], d * side);
         taps.close_output();
     }
     taps
