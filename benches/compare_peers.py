@@ -18,10 +18,10 @@ check fails gets no times, only the reason.
 
 Run from the repository root, on an idle machine:
 
-    /root/venvs/seg3d-ref/bin/pip install -r benches/requirements.txt
+    $SEG3D_REF_VENV/bin/pip install -r benches/requirements.txt
     export CARGO_TARGET_DIR=$HOME/.cache/seg3d-target
-    /root/venvs/seg3d-ref/bin/python benches/compare_peers.py                # everything (long)
-    /root/venvs/seg3d-ref/bin/python benches/compare_peers.py --quick        # smoke test: 1 run, N=10
+    $SEG3D_REF_VENV/bin/python benches/compare_peers.py                # everything (long)
+    $SEG3D_REF_VENV/bin/python benches/compare_peers.py --quick        # smoke test: 1 run, N=10
     ... --sides torch,ort --detections 100 --runs 7 --backends flex,ndarray --json out.json
 
 Inputs: the TUM desk frame (640x480, resized by both models to 800x1067) from

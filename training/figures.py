@@ -4,7 +4,7 @@
 Run from the repository root after `cargo build --workspace --all-targets` (plain python3, no
 packages; it only runs the seg3d binary and reads the JSON it writes):
 
-    python3 training/figures.py --scenes /root/.cache/seg3d-heldout --work /tmp/seg3d-figures
+    python3 training/figures.py --scenes ~/.cache/seg3d-heldout --work /tmp/seg3d-figures
 
 If --scenes does not exist it is generated first: `seg3d synth --seed 2000 --count 100
 --size 320x240 --distance 1 3 --noise` (the training scenes are seed 1000, the demo's scene

@@ -6,14 +6,14 @@ default (seed 7, scene 6; the training scenes are seed 1000):
 
     ./target/debug/seg3d synth --out /tmp/heldout --seed 7 --first 6 --count 1 \
         --size 320x240 --distance 1 3 --noise
-    /root/venvs/seg3d-ref/bin/python training/heldout_fixture.py --scene /tmp/heldout/scene_0006
-    /root/venvs/seg3d-ref/bin/python training/heldout_fixture.py --scene /tmp/heldout/scene_0006 \
+    $SEG3D_REF_VENV/bin/python training/heldout_fixture.py --scene /tmp/heldout/scene_0006
+    $SEG3D_REF_VENV/bin/python training/heldout_fixture.py --scene /tmp/heldout/scene_0006 \
         --model d2_synth_prn_r18n
 
 and for the paper-setting PointRend, on a paper-setting scene (640x480: its masks are 38 KB
 each, so only the 6 best detections' are stored, --max-masks 6, to keep the fixture small):
 
-    /root/venvs/seg3d-ref/bin/python training/heldout_fixture.py --scene SCENE --model d2_paper_prn_r18n \
+    $SEG3D_REF_VENV/bin/python training/heldout_fixture.py --scene SCENE --model d2_paper_prn_r18n \
         --max-masks 6
 
 tv_synth_r18n is torchvision's MaskRCNN built as training/train_maskrcnn.py builds it (with

@@ -3,9 +3,9 @@
 
 Run from the repository root with the reference venv (tests/reference/README.md):
 
-    ./target/debug/seg3d synth --out /root/.cache/seg3d-train --seed 1000 --count 600 \
+    ./target/debug/seg3d synth --out ~/.cache/seg3d-train --seed 1000 --count 600 \
         --size 320x240 --distance 1 3 --noise
-    /root/venvs/seg3d-ref/bin/python training/train_maskrcnn.py --data /root/.cache/seg3d-train --force \
+    $SEG3D_REF_VENV/bin/python training/train_maskrcnn.py --data ~/.cache/seg3d-train --force \
         --out models/tv_synth_r18n.safetensors
 
 The model is torchvision's own ``MaskRCNN`` built from the same modules as the parity

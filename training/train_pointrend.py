@@ -4,9 +4,9 @@
 Run from the repository root with the reference venv (tests/reference/README.md), on the
 same scenes as training/train_maskrcnn.py:
 
-    ./target/debug/seg3d synth --out /root/.cache/seg3d-train --seed 1000 --count 600 \
+    ./target/debug/seg3d synth --out ~/.cache/seg3d-train --seed 1000 --count 600 \
         --size 320x240 --distance 1 3 --noise
-    /root/venvs/seg3d-ref/bin/python training/train_pointrend.py --data /root/.cache/seg3d-train --force \
+    $SEG3D_REF_VENV/bin/python training/train_pointrend.py --data ~/.cache/seg3d-train --force \
         --out models/d2_synth_prn_r18n.safetensors
 
 Options make other variants of the same recipe (the README's "The shipped models" gives the
