@@ -31,10 +31,19 @@ fn scopes<'a>(flavour: Flavour, w: &WeightScope<'a>, i: usize) -> (WeightScope<'
 
 /// Nearest-neighbour upsampling to `target`: a 2x repeat when it is exactly twice the size
 /// (bit-identical to `interpolate(nearest)` there, and cheaper), else `interpolate`.
-pub fn upsample_nearest(x: Tensor<4>, target: [usize; 2]) -> Tensor<4> {
+///
+/// The repeat runs in channels-last order and hands back the NCHW view of an NHWC buffer: on
+/// flex the input is a conv's output, whose memory is already NHWC, so this is one sequential
+/// copy, and the lateral conv that takes the result as its residual reads it in place (in NCHW
+/// order it was three copies of the level, one of them strided: 55 MB each at P2).
+fn upsample_nearest(x: Tensor<4>, target: [usize; 2]) -> Tensor<4> {
     let [n, c, h, w] = x.dims();
     if [h * 2, w * 2] == target {
-        x.reshape([n, c, h, 1, w, 1]).expand([n, c, h, 2, w, 2]).reshape([n, c, h * 2, w * 2])
+        x.permute([0, 2, 3, 1])
+            .reshape([n, h, 1, w, 1, c])
+            .expand([n, h, 2, w, 2, c])
+            .reshape([n, h * 2, w * 2, c])
+            .permute([0, 3, 1, 2])
     } else {
         interpolate(x, InterpolateOptions::new(InterpolateMode::Nearest).with_output_size(target))
     }
@@ -76,5 +85,39 @@ impl Fpn {
         let top = max_pool2d(levels[n - 1].clone(), MaxPoolOptions::new([1, 1]).with_stride([2, 2]));
         levels.push(top);
         FeatureMaps::new(&PYRAMID_LEVELS, levels)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::tensor::module::interpolate;
+    use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+    use burn::tensor::{Device, Tensor};
+
+    use super::upsample_nearest;
+    use crate::transfer::{floats, to_device};
+
+    /// The channels-last 2x repeat is `interpolate(nearest)` to the double size, value for
+    /// value, on every backend (and the general path for other sizes).
+    #[test]
+    fn upsampling_is_nearest_interpolation() {
+        #[allow(deprecated)] // ndarray is deprecated upstream but still one of our backends
+        let devices = [Device::flex(), Device::ndarray()];
+        for device in devices {
+            let (n, c, h, w) = (2, 5, 3, 4);
+            let values: Vec<f32> = (0..n * c * h * w).map(|i| (i as f32 * 0.37).sin()).collect();
+            let nchw: Tensor<4> = to_device(values.clone(), [n, c, h, w], &device);
+            // The same values with channels-last memory, as a conv's output on flex has them.
+            let nhwc: Tensor<4> = to_device(values, [n, h, w, c], &device).permute([0, 3, 1, 2]);
+            for (memory, x) in [("NCHW", nchw), ("NHWC", nhwc)] {
+                for target in [[2 * h, 2 * w], [2 * h + 1, 2 * w - 1]] {
+                    let got = upsample_nearest(x.clone(), target);
+                    assert_eq!(got.dims(), [n, c, target[0], target[1]]);
+                    let options = InterpolateOptions::new(InterpolateMode::Nearest).with_output_size(target);
+                    let want = floats(interpolate(x.clone(), options)).expect("reads back");
+                    assert_eq!(floats(got).expect("reads back"), want, "{device:?}, {memory} memory, to {target:?}");
+                }
+            }
+        }
     }
 }
