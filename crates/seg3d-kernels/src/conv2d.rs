@@ -130,6 +130,56 @@ impl PackedConv2d {
         layer_bound(self.roundings(), &self.abs_weight, &self.abs_bias, max_abs_input, max_abs_residual)
     }
 
+    /// Runs a 1x1 conv of stride 1 (packed for [`Algorithm::Gemm1x1`]: a linear layer
+    /// `[rows, C_in] -> [rows, C_out]`) on input rows that `fill` makes on the fly, into `out`
+    /// (`[rows, C_out]`, row-major), with the bias and `epilogue` fused. `fill(first, buf)`
+    /// writes the `buf.len() / C_in` consecutive rows from row `first` on into `buf`; each
+    /// block of rows is made by the task that multiplies it, into a scratch of one block, so
+    /// the whole input never exists at once (a gather, bilinear sampling or any other row
+    /// source fused with the GEMM). The results are those of [`PackedConv2d::forward`] on the
+    /// same rows, bit for bit.
+    pub fn forward_rows(
+        &self,
+        rows: usize,
+        fill: impl Fn(usize, &mut [f32]) + Sync,
+        out: &mut [f32],
+        epilogue: Epilogue<'_>,
+    ) -> Result<()> {
+        let matrix = match &self.weights {
+            Weights::Matrix(m) if self.algorithm == Algorithm::Gemm1x1 && self.spec.stride == 1 => m,
+            _ => {
+                return Err(KernelError::AlgorithmUnsupported {
+                    algorithm: self.algorithm,
+                    spec: self.spec,
+                    reason: "rows made on the fly need a 1x1 conv of stride 1 packed for Gemm1x1",
+                });
+            }
+        };
+        let cout = self.spec.out_channels;
+        let expected = checked_product("output", &[rows, cout])?;
+        let layout = || format!("[{rows}, {cout}]");
+        check_len("output", out.len(), expected, layout)?;
+        if let Some(r) = epilogue.residual {
+            check_len("residual", r.len(), expected, layout)?;
+        }
+        if expected == 0 {
+            return Ok(());
+        }
+        let grid = Grid { h: rows, w: 1 };
+        let call = ConvCall {
+            machine: self.machine,
+            mr: self.isa.tile_rows(),
+            spec: &self.spec,
+            shape: Shape { input: grid, output: grid, images: 1 },
+            bias: &self.bias,
+            input: &[],
+            residual: epilogue.residual,
+            relu: epilogue.relu,
+        };
+        conv1x1::forward_filled(&call, matrix, out, &fill);
+        Ok(())
+    }
+
     /// Runs the conv on NHWC `input` of `[n, h, w]` pixels into NHWC `out`, with the bias and
     /// `epilogue` fused. Every buffer length is checked against the shapes.
     pub fn forward(&self, input: &[f32], [n, h, w]: [usize; 3], out: &mut [f32], epilogue: Epilogue<'_>) -> Result<()> {

@@ -250,3 +250,41 @@ fn exact_integer_convs_agree_bit_for_bit() {
         assert_eq!(out, expected, "{isa:?}");
     }
 }
+
+/// `forward_rows` (input rows made block by block by a callback) gives the same outputs, bit
+/// for bit, as `forward` on the materialised rows, on every instruction set, with a residual and
+/// ReLU, `C_in` above the 256-deep chunk and more rows than one block; every row is made once.
+/// A conv it cannot run, and a wrong output length, are errors.
+#[test]
+fn rows_made_on_the_fly_equal_the_materialised_rows() {
+    let mut rng = Rng::new(11);
+    let (rows, cin, cout) = (1001, 300, 37);
+    let input = rng.normals(rows * cin, 1.0);
+    let weight = rng.normals(cout * cin, (2.0 / cin as f64).sqrt());
+    let bias = rng.normals(cout, 0.1);
+    let residual = rng.normals(rows * cout, 1.0);
+    let spec = ConvSpec { in_channels: cin, out_channels: cout, kernel: 1, stride: 1, padding: 0 };
+    for isa in Isa::available() {
+        let options = PackOptions { isa: Some(isa), algorithm: None };
+        let conv = PackedConv2d::with_options(&weight, &bias, spec, options).expect("valid spec");
+        let epilogue = Epilogue { residual: Some(&residual), relu: true };
+        let mut expected = vec![0.0; rows * cout];
+        conv.forward(&input, [1, rows, 1], &mut expected, epilogue).expect("sizes match");
+        let made = std::sync::atomic::AtomicUsize::new(0);
+        let fill = |first: usize, buf: &mut [f32]| {
+            made.fetch_add(buf.len() / cin, std::sync::atomic::Ordering::Relaxed);
+            buf.copy_from_slice(&input[first * cin..first * cin + buf.len()]);
+        };
+        let mut got = vec![f32::NAN; rows * cout];
+        conv.forward_rows(rows, fill, &mut got, epilogue).expect("sizes match");
+        assert_eq!(got, expected, "{isa:?}");
+        assert_eq!(made.into_inner(), rows, "{isa:?}: rows made");
+        let mut short = vec![0.0; rows * cout - 1];
+        let err = conv.forward_rows(rows, |_, _| {}, &mut short, Epilogue::bias()).expect_err("short output");
+        assert!(err.to_string().contains("output"), "{err}");
+    }
+    let spec3 = ConvSpec { in_channels: 4, out_channels: 4, kernel: 3, stride: 1, padding: 1 };
+    let conv3 = PackedConv2d::new(&[0.5; 144], &[0.0; 4], spec3).expect("valid spec");
+    let err = conv3.forward_rows(2, |_, _| {}, &mut [0.0; 8], Epilogue::bias()).expect_err("not a 1x1");
+    assert!(err.to_string().contains("1x1"), "{err}");
+}

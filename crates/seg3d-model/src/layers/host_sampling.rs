@@ -115,35 +115,42 @@ impl HostWindow {
     /// of channels per output), outputs split across threads.
     pub fn apply(&self, taps: &Taps) -> Vec<f32> {
         debug_assert!(self.covers(taps), "taps outside the host window");
-        let (c, w) = (self.channels, self.width);
-        let [y0, _, x0, x1] = self.window;
-        let cols = x1 - x0;
+        let c = self.channels;
         let n = taps.outputs();
         let mut out = vec![0f32; n * c];
         let threads = std::thread::available_parallelism().map(|t| t.get()).unwrap_or(1).clamp(1, n.max(1));
         let per_thread = n.div_ceil(threads).max(1);
-        let table = &self.table;
         std::thread::scope(|scope| {
             for (chunk, rows) in out.chunks_mut(per_thread * c).enumerate() {
-                scope.spawn(move || {
-                    for (j, row) in rows.chunks_mut(c).enumerate() {
-                        let o = chunk * per_thread + j;
-                        for t in taps.offsets[o]..taps.offsets[o + 1] {
-                            let wv = taps.weight[t];
-                            if wv == 0.0 {
-                                continue;
-                            }
-                            let i = taps.index[t];
-                            let at = ((i / w - y0) * cols + (i % w - x0)) * c;
-                            for (a, &v) in row.iter_mut().zip(&table[at..at + c]) {
-                                *a += wv * v;
-                            }
-                        }
-                    }
-                });
+                scope.spawn(move || self.apply_rows(taps, chunk * per_thread, rows));
             }
         });
         out
+    }
+
+    /// Outputs `first..first + out.len() / C` of `taps` (which the window must cover) into
+    /// `out`, row-major, overwriting it: what [`Self::apply`] computes for those rows, in the
+    /// same order, so the same values. A product can call it per block of rows (a fused
+    /// sampling + GEMM); the caller checks [`Self::covers`] once, for all the blocks.
+    pub fn apply_rows(&self, taps: &Taps, first: usize, out: &mut [f32]) {
+        let (c, w) = (self.channels, self.width);
+        let [y0, _, x0, x1] = self.window;
+        let cols = x1 - x0;
+        for (j, row) in out.chunks_mut(c).enumerate() {
+            row.fill(0.0);
+            let o = first + j;
+            for t in taps.offsets[o]..taps.offsets[o + 1] {
+                let wv = taps.weight[t];
+                if wv == 0.0 {
+                    continue;
+                }
+                let i = taps.index[t];
+                let at = ((i / w - y0) * cols + (i % w - x0)) * c;
+                for (a, &v) in row.iter_mut().zip(&self.table[at..at + c]) {
+                    *a += wv * v;
+                }
+            }
+        }
     }
 }
 

@@ -97,6 +97,29 @@ impl LinearLayer {
     pub fn forward_residual(&self, x: Tensor<2>, residual: Tensor<2>, relu_after: bool) -> Tensor<2> {
         self.apply(x, Some(residual), relu_after)
     }
+
+    /// On flex: `x W + b (+ residual)`, then ReLU if `relu_after`, for `rows` input rows that
+    /// `fill(first, buf)` writes block by block inside the product (each block of rows made
+    /// by the task that multiplies it, see [`PackedConv2d::forward_rows`]), so the input
+    /// never exists whole; `residual` is `[rows, out]` on the host, the result too. `None` on
+    /// the other backends, which take materialised rows ([`Self::forward_residual`]).
+    pub fn forward_rows_host(
+        &self,
+        rows: usize,
+        fill: impl Fn(usize, &mut [f32]) + Sync,
+        residual: Option<&[f32]>,
+        relu_after: bool,
+    ) -> Option<Vec<f32>> {
+        let packed = self.packed.as_ref()?;
+        let mut out = vec![0f32; rows * packed.spec().out_channels];
+        let epilogue = seg3d_kernels::Epilogue { residual, relu: relu_after };
+        // The point head sizes the rows and the residual from the same taps; a mismatch is a
+        // bug in that wiring, as for the conv ops (`flex_conv.rs`).
+        packed
+            .forward_rows(rows, fill, &mut out, epilogue)
+            .unwrap_or_else(|e| panic!("linear {:?} on flex: {e} (a bug in the model's wiring)", packed.spec()));
+        Some(out)
+    }
 }
 
 /// `[rows, cols]` row-major to `[cols, rows]`, in cache-sized blocks.

@@ -22,7 +22,7 @@ use burn::tensor::module::interpolate;
 use burn::tensor::ops::{IndexingUpdateOp, InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Int, Tensor};
 
-use super::point_features::{get_uncertain_point_coords_on_grid, point_feature_rows, regular_grid};
+use super::point_features::{fine_features, get_uncertain_point_coords_on_grid, point_feature_rows, regular_grid};
 use super::point_head::StandardPointHead;
 use crate::backbone::FeatureMaps;
 use crate::config::{ModelConfig, PointRendConfig};
@@ -203,8 +203,8 @@ impl PointRendMaskHead {
         // The point head at box-normalised points (host values and their device copy).
         let projections = self.point_head.project_coarse(&coarse)?;
         let point_logits = |coords_host: &[f32], coords: Tensor<3>| -> Tensor<3> {
-            let fine = point_feature_rows(map, boxes, &box_t, coords_host, padded, &device);
-            self.point_head.forward(fine, &projections, coords, coords_host)
+            let fine = fine_features(map, boxes, &box_t, coords_host, padded, &device);
+            self.point_head.forward_features(fine, &projections, coords, coords_host)
         };
         let (init, steps) = subdivision_schedule(&self.settings);
         let mut steps_trace = Vec::new();

@@ -7,7 +7,7 @@ use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMod
 use burn::tensor::{Device, Tensor};
 
 use crate::backbone::FeatureMap;
-use crate::layers::host_sampling::{Taps, apply_taps};
+use crate::layers::host_sampling::{HostWindow, Taps, apply_taps};
 use crate::layers::top_k::top_k_descending;
 use crate::transfer::to_device;
 
@@ -78,17 +78,10 @@ fn point_features_device(map: &FeatureMap, boxes: &Tensor<2>, coords: Tensor<3>,
     sampled.reshape([c, d, p]).swap_dims(0, 1)
 }
 
-/// [`point_features_device`] on the host (CPU backends), as rows `[D * P, C]`: `boxes` and
-/// box-normalised `coords` (`D * P` x-y pairs) are host values. The sample positions are
-/// computed with the same f32 operations as the device path and `grid_sample`
-/// (align_corners false, zero padding, each out-of-map tap zero). `None` when the map cannot
-/// be read on the host.
-fn point_feature_rows_host(
-    map: &FeatureMap,
-    boxes: &[[f32; 4]],
-    coords: &[f32],
-    padded: [usize; 2],
-) -> Option<Vec<f32>> {
+/// The bilinear taps on `map` of box-normalised `coords` (`D * P` x-y pairs) inside `boxes`
+/// (host values), on a padded image of `padded = [h, w]`: the same f32 operations as the device
+/// path and `grid_sample` (align_corners false, zero padding, each out-of-map tap zero).
+fn point_taps(map: &FeatureMap, boxes: &[[f32; 4]], coords: &[f32], padded: [usize; 2]) -> Taps {
     let [_, _, h, w] = map.tensor.dims();
     let [ph, pw] = padded;
     let per_box = coords.len() / 2 / boxes.len().max(1);
@@ -104,15 +97,67 @@ fn point_feature_rows_host(
             taps.close_output();
         }
     }
-    match map.host() {
-        Some(window) if window.covers(&taps) => Some(window.apply(&taps)),
-        _ => apply_taps(&map.tensor, &taps),
+    taps
+}
+
+/// Fine-grained features at the points: rows `[D * P, C]` on the device, or, on the CPU
+/// backends, the map's shared host copy and the points' taps on it, which the point head's
+/// first layer samples block by block inside its product on flex (a fused sampling + GEMM:
+/// the rows never exist whole) and applies whole elsewhere.
+pub enum FineFeatures<'a> {
+    /// Sampled rows (boxed: a `Tensor` is a large value).
+    Rows(Box<Tensor<2>>),
+    /// A host window of the map that covers every tap, and one output of taps per point.
+    Host {
+        /// The map, channel-last on the host.
+        window: &'a HostWindow,
+        /// Four bilinear taps per point.
+        taps: Taps,
+    },
+}
+
+impl FineFeatures<'_> {
+    /// The rows `[D * P, C]` on `device`.
+    pub fn into_rows(self, device: &Device) -> Tensor<2> {
+        match self {
+            FineFeatures::Rows(rows) => *rows,
+            FineFeatures::Host { window, taps } => {
+                to_device(window.apply(&taps), [taps.outputs(), window.channels()], device)
+            }
+        }
     }
 }
 
-/// Fine-grained features of `map` at box-normalised `coords` (host values, `D * P` x-y pairs)
-/// inside `boxes` (host values, and `boxes_t` on the device), as rows `[D * P, C]`: on the
-/// host for the CPU backends (from the map's shared host copy), else sampled on the device.
+/// The fine-grained features of `map` at box-normalised `coords` (host values, `D * P` x-y
+/// pairs) inside `boxes` (host values, and `boxes_t` on the device): on the host for the CPU
+/// backends (from the map's shared host copy), else sampled on the device.
+pub fn fine_features<'a>(
+    map: &'a FeatureMap,
+    boxes: &[[f32; 4]],
+    boxes_t: &Tensor<2>,
+    coords: &[f32],
+    padded: [usize; 2],
+    device: &Device,
+) -> FineFeatures<'a> {
+    let d = boxes.len();
+    let p = coords.len() / 2 / d.max(1);
+    let c = map.tensor.dims()[1];
+    if let Some(window) = map.host() {
+        let taps = point_taps(map, boxes, coords, padded);
+        if window.covers(&taps) {
+            return FineFeatures::Host { window, taps };
+        }
+        if let Some(rows) = apply_taps(&map.tensor, &taps) {
+            return FineFeatures::Rows(Box::new(to_device(rows, [d * p, c], device)));
+        }
+    }
+    let coords_t = to_device(coords.to_vec(), [d, p, 2], device);
+    FineFeatures::Rows(Box::new(
+        point_features_device(map, boxes_t, coords_t, padded).swap_dims(1, 2).reshape([d * p, c]),
+    ))
+}
+
+/// [`fine_features`] as rows `[D * P, C]` on `device`.
 pub fn point_feature_rows(
     map: &FeatureMap,
     boxes: &[[f32; 4]],
@@ -121,16 +166,7 @@ pub fn point_feature_rows(
     padded: [usize; 2],
     device: &Device,
 ) -> Tensor<2> {
-    let d = boxes.len();
-    let p = coords.len() / 2 / d.max(1);
-    let c = map.tensor.dims()[1];
-    if map.host().is_some()
-        && let Some(rows) = point_feature_rows_host(map, boxes, coords, padded)
-    {
-        return to_device(rows, [d * p, c], device);
-    }
-    let coords_t = to_device(coords.to_vec(), [d, p, 2], device);
-    point_features_device(map, boxes_t, coords_t, padded).swap_dims(1, 2).reshape([d * p, c])
+    fine_features(map, boxes, boxes_t, coords, padded, device).into_rows(device)
 }
 
 #[cfg(test)]

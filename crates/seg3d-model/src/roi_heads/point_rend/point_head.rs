@@ -17,7 +17,7 @@
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
-use super::point_features::point_sample;
+use super::point_features::{FineFeatures, point_sample};
 use crate::config::PointRendConfig;
 use crate::error::Result;
 use crate::layers::host_sampling::{HostWindow, Taps, on_host};
@@ -156,18 +156,28 @@ impl StandardPointHead {
         coords: Tensor<3>,
         coords_host: &[f32],
     ) -> Tensor<3> {
+        self.forward_features(FineFeatures::Rows(Box::new(fine_rows)), coarse, coords, coords_host)
+    }
+
+    /// [`Self::forward`] on [`FineFeatures`]: on flex, with the map's host window and the
+    /// points' taps, the first layer samples each block of points inside its product.
+    pub(crate) fn forward_features(
+        &self,
+        fine: FineFeatures<'_>,
+        coarse: &CoarseProjections,
+        coords: Tensor<3>,
+        coords_host: &[f32],
+    ) -> Tensor<3> {
         let [d, p, _] = coords.dims();
         let device = coords.device();
         let coords = coords.reshape([d, p, 1, 2]);
         // The host taps of the points, built once for every layer that samples on the host.
         let taps = std::cell::OnceCell::new();
+        let host_taps = || taps.get_or_init(|| grid_taps(coords_host, d, coarse.side));
         // The coarse term of a layer at the points, as rows `[D * P, out]`.
         let at_points = |projection: &Projection| -> Tensor<2> {
             match projection {
-                Projection::Host(table) => {
-                    let rows = table.apply(taps.get_or_init(|| grid_taps(coords_host, d, coarse.side)));
-                    to_device(rows, [d * p, table.channels()], &device)
-                }
+                Projection::Host(table) => to_device(table.apply(host_taps()), [d * p, table.channels()], &device),
                 Projection::Device(t) => {
                     let out = t.dims()[1];
                     point_sample((**t).clone(), coords.clone())
@@ -182,12 +192,39 @@ impl StandardPointHead {
             None if relu => layer.features.forward_relu(x),
             None => layer.features.forward(x),
         };
-        let mut x = fine_rows;
-        for (layer, projection) in self.fcs.iter().zip(&coarse.layers) {
-            x = apply(layer, projection, x, true);
+        // Every layer with its projection and whether a ReLU follows: the fcs, then the predictor.
+        let mut layers = self.fcs.iter().zip(&coarse.layers).map(|(l, pr)| (l, pr, true)).chain(std::iter::once((
+            &self.predictor,
+            &coarse.layers[self.fcs.len()],
+            false,
+        )));
+        let (first, projection, relu) = layers.next().expect("the predictor at least");
+        // The first layer: on flex, the fine features sampled per block inside the product.
+        let fused = match (&fine, projection) {
+            (FineFeatures::Host { window, taps: fine_taps }, None | Some(Projection::Host(_)))
+                if fine_taps.outputs() > 0 =>
+            {
+                let residual = match projection {
+                    Some(Projection::Host(table)) => Some(table.apply(host_taps())),
+                    _ => None,
+                };
+                let rows = fine_taps.outputs();
+                let fill = |first_row: usize, buf: &mut [f32]| window.apply_rows(fine_taps, first_row, buf);
+                first.features.forward_rows_host(rows, fill, residual.as_deref(), relu).map(|y| {
+                    let out = y.len() / rows.max(1);
+                    to_device(y, [rows, out], &device)
+                })
+            }
+            _ => None,
+        };
+        let mut x = match fused {
+            Some(x) => x,
+            None => apply(first, projection, fine.into_rows(&device), relu),
+        };
+        for (layer, projection, relu) in layers {
+            x = apply(layer, projection, x, relu);
         }
-        let out = apply(&self.predictor, &coarse.layers[self.fcs.len()], x, false);
-        out.reshape([d, p, self.classes]).swap_dims(1, 2)
+        x.reshape([d, p, self.classes]).swap_dims(1, 2)
     }
 }
 
