@@ -262,4 +262,58 @@ mod tests {
         // A corner point sees a quarter of its cell: a quarter of the corner value, -1.
         assert!((host[0] + 0.25).abs() <= 1e-6, "corner of detection 0, channel 0: {}", host[0]);
     }
+
+    /// On flex the first layer samples the fine features block by block inside its product;
+    /// the logits are bit for bit those of the same head on the materialised rows (the same
+    /// GEMM blocks over the same values), and on ndarray, which takes the rows either way.
+    /// 3 x 300 points are more than one block of the product.
+    #[test]
+    fn fused_fine_sampling_gives_the_logits_of_the_materialised_rows() {
+        let (d, p, s, k, c, hidden, side) = (3, 300, 7, 4, 24, 16, 9);
+        let vals = |n: usize, seed: usize| -> Vec<f32> {
+            (0..n).map(|i| (((i * 7919 + seed * 104_729) % 2003) as f32 / 1001.5 - 1.0) * 0.5).collect()
+        };
+        #[allow(deprecated)] // ndarray is deprecated upstream but still one of our backends
+        let devices = [Device::flex(), Device::ndarray()];
+        for device in devices {
+            let layer = |inputs: usize, outputs: usize, seed: usize| PointLayer {
+                features: LinearLayer::from_weights(
+                    vals(outputs * inputs, seed),
+                    vals(outputs, seed + 1),
+                    inputs,
+                    outputs,
+                    &device,
+                )
+                .expect("valid layer"),
+                coarse: Some(
+                    LinearLayer::from_weights(vals(outputs * k, seed + 2), vec![0.0; outputs], k, outputs, &device)
+                        .expect("valid layer"),
+                ),
+            };
+            let head = StandardPointHead {
+                fcs: vec![layer(c, hidden, 1), layer(hidden, hidden, 5)],
+                predictor: layer(hidden, k, 9),
+                classes: k,
+            };
+            let coarse = to_device(vals(d * k * s * s, 13), [d, k, s, s], &device);
+            let projections = head.project_coarse(&coarse).expect("projects");
+            let coords_host: Vec<f32> =
+                (0..d * p).flat_map(|i| [((i * 37) % 101) as f32 / 100.0, ((i * 53) % 97) as f32 / 96.0]).collect();
+            let coords = to_device(coords_host.clone(), [d, p, 2], &device);
+            // The fine map: `side x side` cells of `c` channels on the host, and the points' taps.
+            let window = HostWindow::from_table(vals(side * side * c, 17), c, side);
+            let mut taps = Taps::new();
+            for pt in coords_host.chunks_exact(2) {
+                taps.push_bilinear(pt[0] * side as f32 - 0.5, pt[1] * side as f32 - 0.5, [side, side], 0);
+                taps.close_output();
+            }
+            let rows = to_device(window.apply(&taps), [d * p, c], &device);
+            let unfused = floats(head.forward(rows, &projections, coords.clone(), &coords_host)).expect("reads back");
+            let fine = FineFeatures::Host { window: &window, taps };
+            let fused = floats(head.forward_features(fine, &projections, coords, &coords_host)).expect("reads back");
+            assert_eq!(fused.len(), d * k * p);
+            assert!(fused.iter().any(|v| *v != 0.0), "{device:?}: all logits zero");
+            assert_eq!(fused, unfused, "{device:?}");
+        }
+    }
 }
