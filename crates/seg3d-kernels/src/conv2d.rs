@@ -156,28 +156,28 @@ impl PackedConv2d {
             }
         };
         let cout = self.spec.out_channels;
-        let expected = checked_product("output", &[rows, cout])?;
         let layout = || format!("[{rows}, {cout}]");
-        check_len("output", out.len(), expected, layout)?;
-        if let Some(r) = epilogue.residual {
-            check_len("residual", r.len(), expected, layout)?;
-        }
-        if expected == 0 {
+        if check_output(&[rows, cout], out.len(), &epilogue, layout)? == 0 {
             return Ok(());
         }
         let grid = Grid { h: rows, w: 1 };
-        let call = ConvCall {
+        let call = self.call(Shape { input: grid, output: grid, images: 1 }, &[], epilogue);
+        conv1x1::forward_filled(&call, matrix, out, &fill);
+        Ok(())
+    }
+
+    /// The call of this conv on `input` of `shape`, with `epilogue`.
+    fn call<'a>(&'a self, shape: Shape, input: &'a [f32], epilogue: Epilogue<'a>) -> ConvCall<'a> {
+        ConvCall {
             machine: self.machine,
             mr: self.isa.tile_rows(),
             spec: &self.spec,
-            shape: Shape { input: grid, output: grid, images: 1 },
+            shape,
             bias: &self.bias,
-            input: &[],
+            input,
             residual: epilogue.residual,
             relu: epilogue.relu,
-        };
-        conv1x1::forward_filled(&call, matrix, out, &fill);
-        Ok(())
+        }
     }
 
     /// Runs the conv on NHWC `input` of `[n, h, w]` pixels into NHWC `out`, with the bias and
@@ -187,25 +187,11 @@ impl PackedConv2d {
         let expected_in = checked_product("input", &[n, h, w, cin])?;
         check_len("input", input.len(), expected_in, || format!("NHWC [{n}, {h}, {w}, {cin}]"))?;
         let [ho, wo] = self.spec.output_hw([h, w])?;
-        let expected_out = checked_product("output", &[n, ho, wo, cout])?;
         let layout = || format!("NHWC [{n}, {ho}, {wo}, {cout}]");
-        check_len("output", out.len(), expected_out, layout)?;
-        if let Some(r) = epilogue.residual {
-            check_len("residual", r.len(), expected_out, layout)?;
-        }
-        if expected_out == 0 {
+        if check_output(&[n, ho, wo, cout], out.len(), &epilogue, layout)? == 0 {
             return Ok(());
         }
-        let call = ConvCall {
-            machine: self.machine,
-            mr: self.isa.tile_rows(),
-            spec: &self.spec,
-            shape: Shape { input: Grid { h, w }, output: Grid { h: ho, w: wo }, images: n },
-            bias: &self.bias,
-            input,
-            residual: epilogue.residual,
-            relu: epilogue.relu,
-        };
+        let call = self.call(Shape { input: Grid { h, w }, output: Grid { h: ho, w: wo }, images: n }, input, epilogue);
         match (&self.weights, self.algorithm) {
             (Weights::Matrix(m), Algorithm::Gemm1x1) => conv1x1::forward(&call, m, out),
             (Weights::Matrix(m), _) => im2col::forward(&call, m, out),
@@ -213,4 +199,15 @@ impl PackedConv2d {
         }
         Ok(())
     }
+}
+
+/// Checks the output's and the residual's lengths against `dims` (laid out as `layout` says);
+/// returns their common length.
+fn check_output(dims: &[usize], out_len: usize, epilogue: &Epilogue<'_>, layout: impl Fn() -> String) -> Result<usize> {
+    let expected = checked_product("output", dims)?;
+    check_len("output", out_len, expected, &layout)?;
+    if let Some(r) = epilogue.residual {
+        check_len("residual", r.len(), expected, &layout)?;
+    }
+    Ok(expected)
 }
