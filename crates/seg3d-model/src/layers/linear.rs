@@ -98,6 +98,12 @@ impl LinearLayer {
         self.apply(x, Some(residual), relu_after)
     }
 
+    /// Whether the layer runs on weights packed for seg3d-kernels (flex), so that
+    /// [`Self::forward_rows_host`] can run.
+    pub fn is_packed(&self) -> bool {
+        self.packed.is_some()
+    }
+
     /// On flex: `x W + b (+ residual)`, then ReLU if `relu_after`, for `rows` input rows that
     /// `fill(first, buf)` writes block by block inside the product (each block of rows made
     /// by the task that multiplies it, see [`PackedConv2d::forward_rows`]), so the input

@@ -199,10 +199,11 @@ impl StandardPointHead {
             false,
         )));
         let (first, projection, relu) = layers.next().expect("the predictor at least");
-        // The first layer: on flex, the fine features sampled per block inside the product.
+        // The first layer: on flex (packed weights), the fine features sampled per block inside
+        // the product; elsewhere the rows are materialised, and the coarse term computed once.
         let fused = match (&fine, projection) {
             (FineFeatures::Host { window, taps: fine_taps }, None | Some(Projection::Host(_)))
-                if fine_taps.outputs() > 0 =>
+                if fine_taps.outputs() > 0 && first.features.is_packed() =>
             {
                 let residual = match projection {
                     Some(Projection::Host(table)) => Some(table.apply(host_taps())),
@@ -211,7 +212,7 @@ impl StandardPointHead {
                 let rows = fine_taps.outputs();
                 let fill = |first_row: usize, buf: &mut [f32]| window.apply_rows(fine_taps, first_row, buf);
                 first.features.forward_rows_host(rows, fill, residual.as_deref(), relu).map(|y| {
-                    let out = y.len() / rows.max(1);
+                    let out = y.len() / rows;
                     to_device(y, [rows, out], &device)
                 })
             }
