@@ -145,16 +145,7 @@ impl PackedConv2d {
         out: &mut [f32],
         epilogue: Epilogue<'_>,
     ) -> Result<()> {
-        let matrix = match &self.weights {
-            Weights::Matrix(m) if self.algorithm == Algorithm::Gemm1x1 && self.spec.stride == 1 => m,
-            _ => {
-                return Err(KernelError::AlgorithmUnsupported {
-                    algorithm: self.algorithm,
-                    spec: self.spec,
-                    reason: "rows made on the fly need a 1x1 conv of stride 1 packed for Gemm1x1",
-                });
-            }
-        };
+        let matrix = self.rows_matrix()?;
         let cout = self.spec.out_channels;
         let layout = || format!("[{rows}, {cout}]");
         if check_output(&[rows, cout], out.len(), &epilogue, layout)? == 0 {
@@ -164,6 +155,56 @@ impl PackedConv2d {
         let call = self.call(Shape { input: grid, output: grid, images: 1 }, &[], epilogue);
         conv1x1::forward_filled(&call, matrix, out, &fill);
         Ok(())
+    }
+
+    /// The weights of a 1x1 conv of stride 1 packed for [`Algorithm::Gemm1x1`] (a linear layer
+    /// on rows), or why this conv is not one.
+    pub(crate) fn rows_matrix(&self) -> Result<&PackedMatrix> {
+        match &self.weights {
+            Weights::Matrix(m) if self.algorithm == Algorithm::Gemm1x1 && self.spec.stride == 1 => Ok(m),
+            _ => Err(KernelError::AlgorithmUnsupported {
+                algorithm: self.algorithm,
+                spec: self.spec,
+                reason: "rows made on the fly need a 1x1 conv of stride 1 packed for Gemm1x1",
+            }),
+        }
+    }
+
+    /// Output channel `o` of this linear layer (a 1x1 conv of stride 1 packed for
+    /// [`Algorithm::Gemm1x1`]) as a layer of its own: its one output is, bit for bit, channel
+    /// `o` of this layer's output on the same rows (the same products and sums, in one column
+    /// of a panel). A head that needs one class per row runs that class's layer instead of all.
+    pub fn output_channel(&self, o: usize) -> Result<PackedConv2d> {
+        let matrix = self.rows_matrix()?;
+        if o >= self.spec.out_channels {
+            return Err(KernelError::InvalidSpec {
+                field: "out_channels",
+                value: self.spec.out_channels,
+                reason: "must exceed the output channel asked for",
+            });
+        }
+        let spec = ConvSpec { out_channels: 1, ..self.spec };
+        let nr = self.isa.tile_cols();
+        Ok(PackedConv2d {
+            spec,
+            algorithm: self.algorithm,
+            isa: self.isa,
+            machine: self.machine,
+            weights: Weights::Matrix(PackedMatrix::pack(matrix.k, 1, nr, |row, _| matrix.at(row, o))),
+            bias: padded_bias(&self.bias.as_slice()[o..o + 1], nr),
+            abs_weight: vec![self.abs_weight[o]],
+            abs_bias: vec![self.abs_bias[o]],
+        })
+    }
+
+    /// The machine the weights were packed for.
+    pub(crate) fn machine(&self) -> Machine {
+        self.machine
+    }
+
+    /// The bias, padded to whole panels.
+    pub(crate) fn padded_bias(&self) -> &AlignedBuf {
+        &self.bias
     }
 
     /// The call of this conv on `input` of `shape`, with `epilogue`.

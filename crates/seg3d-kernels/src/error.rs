@@ -59,6 +59,14 @@ pub enum KernelError {
         /// What the algorithm needs.
         reason: &'static str,
     },
+    /// The layers of a [`crate::forward_chain`] do not fit together.
+    #[error("layer {layer} of the chain: {reason}")]
+    Chain {
+        /// The layer's place in the chain, from 0.
+        layer: usize,
+        /// What does not fit.
+        reason: String,
+    },
     /// `SEG3D_CPU_ISA` names no instruction set.
     #[error("SEG3D_CPU_ISA={value:?} is not one of avx512, avx2, scalar (unset it to pick the best at run time)")]
     UnknownIsa {

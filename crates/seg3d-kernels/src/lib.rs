@@ -57,6 +57,7 @@
 
 mod bound;
 mod call;
+mod chain;
 mod conv1x1;
 mod conv2d;
 mod conv_transpose;
@@ -73,6 +74,7 @@ mod threading;
 mod winograd;
 
 pub use bound::{F32_UNIT_ROUNDOFF, gamma};
+pub use chain::{ChainLayer, forward_chain};
 pub use conv_transpose::{ConvTransposeSpec, PackedConvTranspose2d};
 pub use conv2d::{PackOptions, PackedConv2d};
 pub use error::{KernelError, Result};

@@ -86,6 +86,12 @@ impl PackedMatrix {
         self.panels() * self.nr
     }
 
+    /// Entry `(row, col)` of the matrix.
+    pub(crate) fn at(&self, row: usize, col: usize) -> f32 {
+        debug_assert!(row < self.k && col < self.n);
+        self.data.as_slice()[(col / self.nr * self.k + row) * self.nr + col % self.nr]
+    }
+
     /// Start of panel `p` (`k * nr` values).
     pub(crate) fn panel_ptr(&self, p: usize) -> *const f32 {
         debug_assert!(p < self.panels());
@@ -119,5 +125,6 @@ mod tests {
         assert_eq!(&all[12..16], &[5.0, 0.0, 0.0, 0.0]);
         assert_eq!(&all[20..24], &[25.0, 0.0, 0.0, 0.0]);
         assert_eq!(m.panel_ptr(0) as usize % 64, 0);
+        assert_eq!((m.at(0, 0), m.at(2, 3), m.at(1, 4)), (1.0, 24.0, 15.0));
     }
 }

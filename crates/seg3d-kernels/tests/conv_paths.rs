@@ -13,7 +13,8 @@ mod common;
 
 use common::{Reference, Rng, Shape, compare, conv_reference, gamma_f64, winograd_scale};
 use seg3d_kernels::{
-    Algorithm, ConvSpec, ConvTransposeSpec, Epilogue, Isa, PackOptions, PackedConv2d, PackedConvTranspose2d, gamma,
+    Algorithm, ChainLayer, ConvSpec, ConvTransposeSpec, Epilogue, Isa, PackOptions, PackedConv2d,
+    PackedConvTranspose2d, forward_chain, gamma,
 };
 
 #[derive(Debug, Clone, Copy)]
@@ -287,4 +288,121 @@ fn rows_made_on_the_fly_equal_the_materialised_rows() {
     let conv3 = PackedConv2d::new(&[0.5; 144], &[0.0; 4], spec3).expect("valid spec");
     let err = conv3.forward_rows(2, |_, _| {}, &mut [0.0; 8], Epilogue::bias()).expect_err("not a 1x1");
     assert!(err.to_string().contains("1x1"), "{err}");
+}
+
+/// A chain of linear layers run block by block gives every layer's values of the layers run
+/// one after the other on whole buffers, bit for bit, on every instruction set: three layers
+/// with residuals made per block (one `C_in` above the 256-deep chunk, one output width that
+/// is no multiple of a panel), ReLUs, more rows than one block. The finish sees the last
+/// layer's rows of its block; a finish that reduces them writes only its own width. Layers
+/// that do not fit, a conv that is not a 1x1, a wrong output length and no layers are errors.
+#[test]
+fn a_chain_of_layers_equals_the_layers_one_after_the_other() {
+    let mut rng = Rng::new(23);
+    let rows = 1001;
+    let widths = [300, 64, 45, 7];
+    let input = rng.normals(rows * widths[0], 1.0);
+    for isa in Isa::available() {
+        let options = PackOptions { isa: Some(isa), algorithm: None };
+        let mut convs = Vec::new();
+        let mut residuals = Vec::new();
+        for w in widths.windows(2) {
+            let (cin, cout) = (w[0], w[1]);
+            let weight = rng.normals(cout * cin, (2.0 / cin as f64).sqrt());
+            let bias = rng.normals(cout, 0.1);
+            let spec = ConvSpec { in_channels: cin, out_channels: cout, kernel: 1, stride: 1, padding: 0 };
+            convs.push(PackedConv2d::with_options(&weight, &bias, spec, options).expect("valid spec"));
+            residuals.push(rng.normals(rows * cout, 1.0));
+        }
+        // The layers one after the other on whole buffers; the middle one without a residual.
+        let mut x = input.clone();
+        for (i, conv) in convs.iter().enumerate() {
+            let cout = conv.spec().out_channels;
+            let mut y = vec![f32::NAN; rows * cout];
+            let residual = (i != 1).then_some(residuals[i].as_slice());
+            let epilogue = Epilogue { residual, relu: i + 1 < convs.len() };
+            conv.forward(&x, [1, rows, 1], &mut y, epilogue).expect("sizes match");
+            x = y;
+        }
+        let fill = |first: usize, buf: &mut [f32]| {
+            buf.copy_from_slice(&input[first * widths[0]..first * widths[0] + buf.len()]);
+        };
+        let residual_of = |i: usize| {
+            let (r, cout) = (&residuals[i], widths[i + 1]);
+            move |first: usize, buf: &mut [f32]| buf.copy_from_slice(&r[first * cout..first * cout + buf.len()])
+        };
+        let (r0, r2) = (residual_of(0), residual_of(2));
+        let layers = [
+            ChainLayer { conv: &convs[0], residual: Some(&r0), relu: true },
+            ChainLayer { conv: &convs[1], residual: None, relu: true },
+            ChainLayer { conv: &convs[2], residual: Some(&r2), relu: false },
+        ];
+        let last = widths[3];
+        let mut got = vec![f32::NAN; rows * last];
+        forward_chain(&layers, rows, fill, &mut got, last, |_, rows, out| out.copy_from_slice(rows))
+            .expect("the layers fit");
+        assert_eq!(got, x, "{isa:?}");
+        // A finish of its own: the sum of each row's values, one per row.
+        let mut sums = vec![f32::NAN; rows];
+        let sum_rows = |_: usize, rows: &[f32], out: &mut [f32]| {
+            for (row, o) in rows.chunks_exact(last).zip(out) {
+                *o = row.iter().sum();
+            }
+        };
+        forward_chain(&layers, rows, fill, &mut sums, 1, sum_rows).expect("the layers fit");
+        let expected: Vec<f32> = x.chunks_exact(last).map(|r| r.iter().sum()).collect();
+        assert_eq!(sums, expected, "{isa:?}");
+
+        let err = forward_chain(&layers, rows, fill, &mut vec![0.0; rows * last - 1], last, |_, _, _| {})
+            .expect_err("short output");
+        assert!(err.to_string().contains("output"), "{err}");
+        let swapped = [
+            ChainLayer { conv: &convs[0], residual: None, relu: true },
+            ChainLayer { conv: &convs[2], residual: None, relu: true },
+        ];
+        let err = forward_chain(&swapped, rows, fill, &mut got, last, |_, _, _| {}).expect_err("64 into 45");
+        assert!(err.to_string().contains("layer 1") && err.to_string().contains("64"), "{err}");
+    }
+    let none: [ChainLayer<'_>; 0] = [];
+    let err = forward_chain(&none, 1, |_, _| {}, &mut [0.0], 1, |_, _, _| {}).expect_err("no layers");
+    assert!(err.to_string().contains("needs a layer"), "{err}");
+    let spec3 = ConvSpec { in_channels: 4, out_channels: 4, kernel: 3, stride: 1, padding: 1 };
+    let conv3 = PackedConv2d::new(&[0.5; 144], &[0.0; 4], spec3).expect("valid spec");
+    let layers = [ChainLayer { conv: &conv3, residual: None, relu: false }];
+    let err = forward_chain(&layers, 2, |_, _| {}, &mut [0.0; 8], 4, |_, _, _| {}).expect_err("not a 1x1");
+    assert!(err.to_string().contains("1x1"), "{err}");
+}
+
+/// One output channel of a linear layer, packed as a layer of its own, gives that channel of
+/// the whole layer's output bit for bit (bias, residual and ReLU included), on every
+/// instruction set, for channels in the first, a middle and the last (partial) panel; a
+/// channel past the last one is an error.
+#[test]
+fn one_output_channel_is_that_channel_of_the_layer() {
+    let mut rng = Rng::new(29);
+    let (rows, cin, cout) = (203, 300, 37);
+    let input = rng.normals(rows * cin, 1.0);
+    let weight = rng.normals(cout * cin, (2.0 / cin as f64).sqrt());
+    let bias = rng.normals(cout, 0.1);
+    let residual = rng.normals(rows * cout, 1.0);
+    let spec = ConvSpec { in_channels: cin, out_channels: cout, kernel: 1, stride: 1, padding: 0 };
+    for isa in Isa::available() {
+        let options = PackOptions { isa: Some(isa), algorithm: None };
+        let conv = PackedConv2d::with_options(&weight, &bias, spec, options).expect("valid spec");
+        let mut all = vec![f32::NAN; rows * cout];
+        conv.forward(&input, [1, rows, 1], &mut all, Epilogue { residual: Some(&residual), relu: true })
+            .expect("sizes match");
+        for o in [0, 17, cout - 1] {
+            let one = conv.output_channel(o).expect("a channel of the layer");
+            assert_eq!(one.spec().out_channels, 1);
+            let column_residual: Vec<f32> = residual.chunks_exact(cout).map(|r| r[o]).collect();
+            let mut got = vec![f32::NAN; rows];
+            let epilogue = Epilogue { residual: Some(&column_residual), relu: true };
+            one.forward(&input, [1, rows, 1], &mut got, epilogue).expect("sizes match");
+            let expected: Vec<f32> = all.chunks_exact(cout).map(|r| r[o]).collect();
+            assert_eq!(got, expected, "{isa:?}, channel {o}");
+        }
+        let err = conv.output_channel(cout).expect_err("past the last channel");
+        assert!(err.to_string().contains("out_channels"), "{err}");
+    }
 }
