@@ -12,6 +12,10 @@ use crate::gemm::{BLOCK_ROWS, BlockEpilogue, BlockOp};
 use crate::spec::check_len;
 use crate::threading::block_size;
 
+/// A maker of rows: `fill(first, buf)` writes the `buf.len() / width` rows from row `first` on
+/// into `buf`, row-major.
+pub type RowSource<'a> = &'a (dyn Fn(usize, &mut [f32]) + Sync);
+
 /// One layer of [`forward_chain`]: `y = x W + b (+ residual)`, then ReLU if `relu`.
 pub struct ChainLayer<'a> {
     /// A 1x1 conv of stride 1 packed for [`crate::Algorithm::Gemm1x1`] (a linear layer), with
@@ -20,7 +24,7 @@ pub struct ChainLayer<'a> {
     pub conv: &'a PackedConv2d,
     /// `residual(first, buf)` writes this layer's residual for the `buf.len() / C_out` rows
     /// from row `first` on, row-major; it is added before the ReLU.
-    pub residual: Option<&'a (dyn Fn(usize, &mut [f32]) + Sync)>,
+    pub residual: Option<RowSource<'a>>,
     /// ReLU after the sum.
     pub relu: bool,
 }

@@ -74,7 +74,7 @@ mod threading;
 mod winograd;
 
 pub use bound::{F32_UNIT_ROUNDOFF, gamma};
-pub use chain::{ChainLayer, forward_chain};
+pub use chain::{ChainLayer, RowSource, forward_chain};
 pub use conv_transpose::{ConvTransposeSpec, PackedConvTranspose2d};
 pub use conv2d::{PackOptions, PackedConv2d};
 pub use error::{KernelError, Result};

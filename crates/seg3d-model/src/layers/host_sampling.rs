@@ -152,6 +152,24 @@ impl HostWindow {
             }
         }
     }
+
+    /// Channel `channel` of output `o` of `taps` (which the window must cover): the value
+    /// [`Self::apply_rows`] writes there, by the same operations in the same order.
+    pub fn apply_channel(&self, taps: &Taps, o: usize, channel: usize) -> f32 {
+        let (c, w) = (self.channels, self.width);
+        let [y0, _, x0, x1] = self.window;
+        let cols = x1 - x0;
+        let mut a = 0f32;
+        for t in taps.offsets[o]..taps.offsets[o + 1] {
+            let wv = taps.weight[t];
+            if wv == 0.0 {
+                continue;
+            }
+            let i = taps.index[t];
+            a += wv * self.table[((i / w - y0) * cols + (i % w - x0)) * c + channel];
+        }
+        a
+    }
 }
 
 /// Applies `taps` to `feature [1, C, H, W]`, copying just the window they reach: returns

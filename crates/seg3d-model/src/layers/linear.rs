@@ -98,33 +98,10 @@ impl LinearLayer {
         self.apply(x, Some(residual), relu_after)
     }
 
-    /// Whether the layer runs on weights packed for seg3d-kernels (flex), so that
-    /// [`Self::forward_rows_host`] can run.
-    pub fn is_packed(&self) -> bool {
-        self.packed.is_some()
-    }
-
-    /// On flex: `x W + b (+ residual)`, then ReLU if `relu_after`, for `rows` input rows that
-    /// `fill(first, buf)` writes block by block inside the product (each block of rows made
-    /// by the task that multiplies it, see [`PackedConv2d::forward_rows`]), so the input
-    /// never exists whole; `residual` is `[rows, out]` on the host, the result too. `None` on
-    /// the other backends, which take materialised rows ([`Self::forward_residual`]).
-    pub fn forward_rows_host(
-        &self,
-        rows: usize,
-        fill: impl Fn(usize, &mut [f32]) + Sync,
-        residual: Option<&[f32]>,
-        relu_after: bool,
-    ) -> Option<Vec<f32>> {
-        let packed = self.packed.as_ref()?;
-        let mut out = vec![0f32; rows * packed.spec().out_channels];
-        let epilogue = seg3d_kernels::Epilogue { residual, relu: relu_after };
-        // The point head sizes the rows and the residual from the same taps; a mismatch is a
-        // bug in that wiring, as for the conv ops (`flex_conv.rs`).
-        packed
-            .forward_rows(rows, fill, &mut out, epilogue)
-            .unwrap_or_else(|e| panic!("linear {:?} on flex: {e} (a bug in the model's wiring)", packed.spec()));
-        Some(out)
+    /// The weights packed for seg3d-kernels (flex), for a caller that runs the layer inside a
+    /// kernel of its own ([`seg3d_kernels::forward_chain`]); `None` on the other backends.
+    pub fn packed(&self) -> Option<&PackedConv2d> {
+        self.packed.as_deref()
     }
 }
 

@@ -12,7 +12,9 @@
 //!
 //! Only the predicted class's channel is refined: detectron2 upsamples and scatters all K
 //! channels, but nothing reads the others (uncertainty and the output use the predicted class),
-//! so the result for that channel is identical and K times cheaper.
+//! so the result for that channel is identical and K times cheaper. Likewise the point head's
+//! predictor computes that class only (bit for bit the same logits), unless the steps are
+//! traced, when every class's logits are kept.
 //! Implicit PointRend is not implemented. Names below the mask head's scope:
 //! `coarse_head.{reduce_channel_dim_conv, reduce_spatial_dim_conv, coarse_mask_fc{i},
 //! prediction}`, `point_head.*` ([`StandardPointHead`]).
@@ -23,7 +25,7 @@ use burn::tensor::ops::{IndexingUpdateOp, InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Int, Tensor};
 
 use super::point_features::{fine_features, get_uncertain_point_coords_on_grid, point_feature_rows, regular_grid};
-use super::point_head::StandardPointHead;
+use super::point_head::{PointLogits, StandardPointHead};
 use crate::backbone::FeatureMaps;
 use crate::config::{ModelConfig, PointRendConfig};
 use crate::error::{ModelError, Result};
@@ -202,10 +204,13 @@ impl PointRendMaskHead {
         };
         // The point head at box-normalised points (host values and their device copy).
         let projections = self.point_head.project_coarse(&coarse)?;
+        // All classes when traced (the parity tests compare them), else the predicted class only.
+        let which = if trace { PointLogits::All } else { PointLogits::Own(labels) };
         let point_logits = |coords_host: &[f32], coords: Tensor<3>| -> Tensor<3> {
             let fine = fine_features(map, boxes, &box_t, coords_host, padded, &device);
-            self.point_head.forward_features(fine, &projections, coords, coords_host)
+            self.point_head.forward_features(fine, &projections, coords, coords_host, which)
         };
+        let own = |t: Tensor<3>| if trace { own_class(t) } else { t };
         let (init, steps) = subdivision_schedule(&self.settings);
         let mut steps_trace = Vec::new();
 
@@ -213,7 +218,7 @@ impl PointRendMaskHead {
         let grid = regular_grid(init).repeat(d);
         let coords = to_device(grid.clone(), [d, init * init, 2], &device);
         let first = point_logits(&grid, coords.clone());
-        let mut logits = own_class(first.clone()).reshape([d, 1, init, init]);
+        let mut logits = own(first.clone()).reshape([d, 1, init, init]);
         if trace {
             let idx: Vec<i64> = (0..(init * init) as i64).collect();
             let idx = index_tensor(idx, &device).reshape([1, init * init]).expand([d, init * init]);
@@ -240,10 +245,9 @@ impl PointRendMaskHead {
             let idx: Tensor<2, Int> = index_tensor(chosen, &device).reshape([d, n]);
             let coords = to_device(coords_host.clone(), [d, n, 2], &device);
             let step_logits = point_logits(&coords_host, coords.clone());
-            let own = own_class(step_logits.clone());
             logits = logits
                 .reshape([d, 1, side * side])
-                .scatter(2, idx.clone().reshape([d, 1, n]), own, IndexingUpdateOp::Assign)
+                .scatter(2, idx.clone().reshape([d, 1, n]), own(step_logits.clone()), IndexingUpdateOp::Assign)
                 .reshape([d, 1, side, side]);
             if trace {
                 steps_trace.push(StepTrace {

@@ -14,15 +14,18 @@
 //! host (each tap one contiguous multiply-add over the channels, the taps shared by every
 //! layer), on the GPU by `grid_sample`.
 
+use std::sync::Arc;
+
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
+use seg3d_kernels::{ChainLayer, Epilogue, PackedConv2d, RowSource, forward_chain};
 
 use super::point_features::{FineFeatures, point_sample};
 use crate::config::PointRendConfig;
 use crate::error::Result;
 use crate::layers::host_sampling::{HostWindow, Taps, on_host};
 use crate::layers::linear::LinearLayer;
-use crate::transfer::{floats, to_device};
+use crate::transfer::{floats, index_tensor, to_device};
 use crate::weights::WeightScope;
 
 /// One layer of the point MLP.
@@ -97,6 +100,20 @@ pub struct StandardPointHead {
     fcs: Vec<PointLayer>,
     predictor: PointLayer,
     classes: usize,
+    /// On flex, each class's output of the predictor's feature product as a layer of its own
+    /// (bit for bit that class's column), for the logits of one class per detection.
+    #[module(skip)]
+    class_predictors: Vec<Arc<PackedConv2d>>,
+}
+
+/// Which logits the point head computes.
+#[derive(Debug, Clone, Copy)]
+pub enum PointLogits<'a> {
+    /// Every class: `[D, K, P]`.
+    All,
+    /// The given class of each detection (a channel index per detection): `[D, 1, P]`, bit
+    /// for bit those channels of [`PointLogits::All`].
+    Own(&'a [usize]),
 }
 
 impl StandardPointHead {
@@ -117,7 +134,18 @@ impl StandardPointHead {
             with_coarse = pr.point_coarse_pred_each_layer;
         }
         let predictor = PointLayer::load(&w.pp("predictor"), inputs, classes, with_coarse, classes, device)?;
-        Ok(StandardPointHead { fcs, predictor, classes })
+        Self::new(fcs, predictor, classes)
+    }
+
+    /// The head of these layers, with each class's predictor on flex.
+    fn new(fcs: Vec<PointLayer>, predictor: PointLayer, classes: usize) -> Result<Self> {
+        let class_predictors = match predictor.features.packed() {
+            Some(packed) => {
+                (0..classes).map(|k| packed.output_channel(k).map(Arc::new)).collect::<std::result::Result<_, _>>()?
+            }
+            None => Vec::new(),
+        };
+        Ok(StandardPointHead { fcs, predictor, classes, class_predictors })
     }
 
     /// The projections of the coarse prediction `coarse [D, K, S, S]` that [`Self::forward`]
@@ -156,28 +184,41 @@ impl StandardPointHead {
         coords: Tensor<3>,
         coords_host: &[f32],
     ) -> Tensor<3> {
-        self.forward_features(FineFeatures::Rows(Box::new(fine_rows)), coarse, coords, coords_host)
+        self.forward_features(FineFeatures::Rows(Box::new(fine_rows)), coarse, coords, coords_host, PointLogits::All)
     }
 
-    /// [`Self::forward`] on [`FineFeatures`]: on flex, with the map's host window and the
-    /// points' taps, the first layer samples each block of points inside its product.
+    /// [`Self::forward`] on [`FineFeatures`], for all classes or one per detection. On flex,
+    /// with the map's host window and the points' taps, the whole MLP runs as one chain
+    /// ([`seg3d_kernels::forward_chain`]): each block of points is sampled, goes through every
+    /// layer with its coarse term sampled alongside, and is reduced to its logits while it
+    /// sits in cache; for one class per detection the predictor is that class's layer alone.
     pub(crate) fn forward_features(
         &self,
         fine: FineFeatures<'_>,
         coarse: &CoarseProjections,
         coords: Tensor<3>,
         coords_host: &[f32],
+        which: PointLogits<'_>,
     ) -> Tensor<3> {
         let [d, p, _] = coords.dims();
         let device = coords.device();
+        if let FineFeatures::Host { window, taps } = &fine
+            && let Some(logits) = self.forward_chain(window, taps, coarse, coords_host, d, which)
+        {
+            return match which {
+                PointLogits::All => to_device(logits, [d, p, self.classes], &device).swap_dims(1, 2),
+                PointLogits::Own(_) => to_device(logits, [d, 1, p], &device),
+            };
+        }
         let coords = coords.reshape([d, p, 1, 2]);
-        // The host taps of the points, built once for every layer that samples on the host.
-        let taps = std::cell::OnceCell::new();
-        let host_taps = || taps.get_or_init(|| grid_taps(coords_host, d, coarse.side));
         // The coarse term of a layer at the points, as rows `[D * P, out]`.
+        let taps = std::cell::OnceCell::new();
         let at_points = |projection: &Projection| -> Tensor<2> {
             match projection {
-                Projection::Host(table) => to_device(table.apply(host_taps()), [d * p, table.channels()], &device),
+                Projection::Host(table) => {
+                    let taps = taps.get_or_init(|| grid_taps(coords_host, d, coarse.side));
+                    to_device(table.apply(taps), [d * p, table.channels()], &device)
+                }
                 Projection::Device(t) => {
                     let out = t.dims()[1];
                     point_sample((**t).clone(), coords.clone())
@@ -187,45 +228,114 @@ impl StandardPointHead {
                 }
             }
         };
-        let apply = |layer: &PointLayer, projection: &Option<Projection>, x: Tensor<2>, relu: bool| match projection {
-            Some(pr) => layer.features.forward_residual(x, at_points(pr), relu),
-            None if relu => layer.features.forward_relu(x),
-            None => layer.features.forward(x),
-        };
-        // Every layer with its projection and whether a ReLU follows: the fcs, then the predictor.
-        let mut layers = self.fcs.iter().zip(&coarse.layers).map(|(l, pr)| (l, pr, true)).chain(std::iter::once((
-            &self.predictor,
-            &coarse.layers[self.fcs.len()],
-            false,
-        )));
-        let (first, projection, relu) = layers.next().expect("the predictor at least");
-        // The first layer: on flex (packed weights), the fine features sampled per block inside
-        // the product; elsewhere the rows are materialised, and the coarse term computed once.
-        let fused = match (&fine, projection) {
-            (FineFeatures::Host { window, taps: fine_taps }, None | Some(Projection::Host(_)))
-                if fine_taps.outputs() > 0 && first.features.is_packed() =>
-            {
-                let residual = match projection {
-                    Some(Projection::Host(table)) => Some(table.apply(host_taps())),
-                    _ => None,
-                };
-                let rows = fine_taps.outputs();
-                let fill = |first_row: usize, buf: &mut [f32]| window.apply_rows(fine_taps, first_row, buf);
-                first.features.forward_rows_host(rows, fill, residual.as_deref(), relu).map(|y| {
-                    let out = y.len() / rows;
-                    to_device(y, [rows, out], &device)
-                })
-            }
-            _ => None,
-        };
-        let mut x = match fused {
-            Some(x) => x,
-            None => apply(first, projection, fine.into_rows(&device), relu),
-        };
-        for (layer, projection, relu) in layers {
-            x = apply(layer, projection, x, relu);
+        let mut x = fine.into_rows(&device);
+        for (layer, projection, relu) in self.layers(coarse) {
+            x = match projection {
+                Some(pr) => layer.features.forward_residual(x, at_points(pr), relu),
+                None if relu => layer.features.forward_relu(x),
+                None => layer.features.forward(x),
+            };
         }
-        x.reshape([d, p, self.classes]).swap_dims(1, 2)
+        let all = x.reshape([d, p, self.classes]).swap_dims(1, 2);
+        match which {
+            PointLogits::All => all,
+            PointLogits::Own(labels) => {
+                let k = self.classes;
+                let rows: Vec<i64> = labels.iter().enumerate().map(|(i, &l)| (i * k + l) as i64).collect();
+                all.reshape([d * k, p]).select(0, index_tensor(rows, &device)).reshape([d, 1, p])
+            }
+        }
+    }
+
+    /// Every layer with its projection and whether a ReLU follows: the fcs, then the predictor.
+    fn layers<'a>(
+        &'a self,
+        coarse: &'a CoarseProjections,
+    ) -> impl Iterator<Item = (&'a PointLayer, &'a Option<Projection>, bool)> {
+        let fcs = self.fcs.iter().zip(&coarse.layers).map(|(l, pr)| (l, pr, true));
+        fcs.chain(std::iter::once((&self.predictor, &coarse.layers[self.fcs.len()], false)))
+    }
+
+    /// The MLP as one [`forward_chain`] on flex: host logits, `[D * P, K]` rows for
+    /// [`PointLogits::All`], `[D * P]` for [`PointLogits::Own`]; `None` where a layer is not
+    /// packed or a projection is not on the host (the other backends).
+    fn forward_chain(
+        &self,
+        window: &HostWindow,
+        fine_taps: &Taps,
+        coarse: &CoarseProjections,
+        coords_host: &[f32],
+        d: usize,
+        which: PointLogits<'_>,
+    ) -> Option<Vec<f32>> {
+        let rows = fine_taps.outputs();
+        if rows == 0 {
+            return None;
+        }
+        let mut convs = Vec::new();
+        let mut tables = Vec::new();
+        for (layer, projection, _) in self.layers(coarse) {
+            convs.push(layer.features.packed()?);
+            tables.push(match projection {
+                None => None,
+                Some(Projection::Host(table)) => Some(table),
+                Some(Projection::Device(_)) => return None,
+            });
+        }
+        let taps = grid_taps(coords_host, d, coarse.side);
+        let residuals: Vec<_> = tables
+            .iter()
+            .map(|t| t.map(|table| |first: usize, buf: &mut [f32]| table.apply_rows(&taps, first, buf)))
+            .collect();
+        let relus = self.layers(coarse).map(|(_, _, relu)| relu);
+        let mut chain: Vec<ChainLayer<'_>> = convs
+            .iter()
+            .zip(&residuals)
+            .zip(relus)
+            .map(|((conv, residual), relu)| ChainLayer {
+                conv,
+                residual: residual.as_ref().map(|f| f as RowSource<'_>),
+                relu,
+            })
+            .collect();
+        let fill = |first: usize, buf: &mut [f32]| window.apply_rows(fine_taps, first, buf);
+        // The rows and the residuals are sized from the same taps; a mismatch is a bug in this
+        // wiring, as for the conv ops (`flex_conv.rs`).
+        let wiring = |e: seg3d_kernels::KernelError| panic!("point head on flex: {e} (a bug in the model's wiring)");
+        match which {
+            PointLogits::All => {
+                let k = self.classes;
+                let mut out = vec![0f32; rows * k];
+                forward_chain(&chain, rows, fill, &mut out, k, |_, last, out| out.copy_from_slice(last))
+                    .unwrap_or_else(wiring);
+                Some(out)
+            }
+            PointLogits::Own(labels) => {
+                // The fcs in the chain; each block's predictor is its detections' own class layers.
+                chain.pop();
+                let hidden = convs[convs.len() - 1].spec().in_channels;
+                let table = tables[tables.len() - 1];
+                let p = rows / d;
+                let finish = |first: usize, last: &[f32], out: &mut [f32]| {
+                    let mut j = 0;
+                    while j < out.len() {
+                        let det = (first + j) / p;
+                        let end = ((det + 1) * p - first).min(out.len());
+                        let class = labels[det];
+                        let residual: Option<Vec<f32>> =
+                            table.map(|t| (first + j..first + end).map(|o| t.apply_channel(&taps, o, class)).collect());
+                        let epilogue = Epilogue { residual: residual.as_deref(), relu: false };
+                        self.class_predictors[class]
+                            .forward(&last[j * hidden..end * hidden], [1, end - j, 1], &mut out[j..end], epilogue)
+                            .unwrap_or_else(wiring);
+                        j = end;
+                    }
+                };
+                let mut out = vec![0f32; rows];
+                forward_chain(&chain, rows, fill, &mut out, 1, finish).unwrap_or_else(wiring);
+                Some(out)
+            }
+        }
     }
 }
 
@@ -264,10 +374,13 @@ mod tests {
         assert!((host[0] + 0.25).abs() <= 1e-6, "corner of detection 0, channel 0: {}", host[0]);
     }
 
-    /// On flex the first layer samples the fine features block by block inside its product;
-    /// the logits are bit for bit those of the same head on the materialised rows (the same
-    /// GEMM blocks over the same values), and on ndarray, which takes the rows either way.
-    /// 3 x 300 points are more than one block of the product.
+    /// On flex the whole MLP runs as one chain, the fine features and the coarse terms sampled
+    /// block by block inside it; the logits are bit for bit those of the same head layer by
+    /// layer on the materialised rows (the same GEMMs over the same values), and on ndarray,
+    /// which takes the rows either way. The logits of one class per detection (the predictor
+    /// reduced to that class's layer on flex) are those classes' channels, bit for bit.
+    /// 3 x 300 points are more than one block of the product, and a block holds points of two
+    /// detections.
     #[test]
     fn fused_fine_sampling_gives_the_logits_of_the_materialised_rows() {
         let (d, p, s, k, c, hidden, side) = (3, 300, 7, 4, 24, 16, 9);
@@ -291,11 +404,9 @@ mod tests {
                         .expect("valid layer"),
                 ),
             };
-            let head = StandardPointHead {
-                fcs: vec![layer(c, hidden, 1), layer(hidden, hidden, 5)],
-                predictor: layer(hidden, k, 9),
-                classes: k,
-            };
+            let head =
+                StandardPointHead::new(vec![layer(c, hidden, 1), layer(hidden, hidden, 5)], layer(hidden, k, 9), k)
+                    .expect("valid head");
             let coarse = to_device(vals(d * k * s * s, 13), [d, k, s, s], &device);
             let projections = head.project_coarse(&coarse).expect("projects");
             let coords_host: Vec<f32> =
@@ -310,11 +421,23 @@ mod tests {
             }
             let rows = to_device(window.apply(&taps), [d * p, c], &device);
             let unfused = floats(head.forward(rows, &projections, coords.clone(), &coords_host)).expect("reads back");
-            let fine = FineFeatures::Host { window: &window, taps };
-            let fused = floats(head.forward_features(fine, &projections, coords, &coords_host)).expect("reads back");
+            let fine = FineFeatures::Host { window: &window, taps: taps.clone() };
+            let all = PointLogits::All;
+            let fused = head.forward_features(fine, &projections, coords.clone(), &coords_host, all);
+            let fused = floats(fused).expect("reads back");
             assert_eq!(fused.len(), d * k * p);
             assert!(fused.iter().any(|v| *v != 0.0), "{device:?}: all logits zero");
             assert_eq!(fused, unfused, "{device:?}");
+            // One class per detection: those channels of all the logits, bit for bit.
+            let labels = [2, 0, 3];
+            let fine = FineFeatures::Host { window: &window, taps };
+            let own = head.forward_features(fine, &projections, coords, &coords_host, PointLogits::Own(&labels));
+            assert_eq!(own.dims(), [d, 1, p]);
+            let own = floats(own).expect("reads back");
+            for (di, &l) in labels.iter().enumerate() {
+                let expected = &fused[(di * k + l) * p..(di * k + l + 1) * p];
+                assert_eq!(&own[di * p..(di + 1) * p], expected, "{device:?}: detection {di}, class {l}");
+            }
         }
     }
 }
