@@ -6,6 +6,7 @@
 //! (the GPU path keeps that gather, see `roi_align` and `point_rend`).
 
 use burn::tensor::{Device, Tensor};
+use seg3d_kernels::{Epilogue, KernelError, PackedConv2d};
 
 use crate::transfer;
 
@@ -151,6 +152,32 @@ impl HostWindow {
                 }
             }
         }
+    }
+
+    /// The linear layer `conv` (a 1x1 conv) applied to every cell of `rect` (`[y0, y1, x0, x1]`
+    /// of the map, clipped to this window): a window of the same map with `conv`'s output
+    /// channels, so that taps sample the product of the features.
+    pub fn project(&self, rect: [usize; 4], conv: &PackedConv2d) -> Result<HostWindow, KernelError> {
+        let [wy0, wy1, wx0, wx1] = self.window;
+        let rect = [rect[0].max(wy0), rect[1].min(wy1), rect[2].max(wx0), rect[3].min(wx1)];
+        let [y0, y1, x0, x1] = rect;
+        let (rows, cols, c) = (y1.saturating_sub(y0), x1.saturating_sub(x0), self.channels);
+        let cells: std::borrow::Cow<'_, [f32]> = if rect == self.window {
+            std::borrow::Cow::Borrowed(&self.table)
+        } else {
+            let mut cells = Vec::with_capacity(rows * cols * c);
+            for y in y0..y0 + rows {
+                let at = ((y - wy0) * (wx1 - wx0) + (x0 - wx0)) * c;
+                cells.extend_from_slice(&self.table[at..at + cols * c]);
+            }
+            std::borrow::Cow::Owned(cells)
+        };
+        let channels = conv.spec().out_channels;
+        let mut table = vec![0f32; rows * cols * channels];
+        if rows * cols > 0 {
+            conv.forward(&cells, [1, rows, cols], &mut table, Epilogue::bias())?;
+        }
+        Ok(HostWindow { table, channels, width: self.width, window: [y0, y0 + rows, x0, x0 + cols] })
     }
 
     /// Channel `channel` of output `o` of `taps` (which the window must cover): the value

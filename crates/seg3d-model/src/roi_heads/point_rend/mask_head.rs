@@ -24,7 +24,9 @@ use burn::tensor::module::interpolate;
 use burn::tensor::ops::{IndexingUpdateOp, InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Int, Tensor};
 
-use super::point_features::{fine_features, get_uncertain_point_coords_on_grid, point_feature_rows, regular_grid};
+use super::point_features::{
+    boxes_window, fine_features, get_uncertain_point_coords_on_grid, point_feature_rows, regular_grid,
+};
 use super::point_head::{PointLogits, StandardPointHead};
 use crate::backbone::FeatureMaps;
 use crate::config::{ModelConfig, PointRendConfig};
@@ -204,14 +206,21 @@ impl PointRendMaskHead {
         };
         // The point head at box-normalised points (host values and their device copy).
         let projections = self.point_head.project_coarse(&coarse)?;
+        let (init, steps) = subdivision_schedule(&self.settings);
+        // On flex, with more points to come than cells under the boxes, the first fc's product
+        // runs once on those cells and the points sample it (see `project_fine`).
+        let points = d * (init * init + steps * self.settings.subdivision_num_points);
+        let projected = match map.host() {
+            Some(window) => self.point_head.project_fine(window, boxes_window(map, boxes, padded), points)?,
+            None => None,
+        };
         // All classes when traced (the parity tests compare them), else the predicted class only.
         let which = if trace { PointLogits::All } else { PointLogits::Own(labels) };
         let point_logits = |coords_host: &[f32], coords: Tensor<3>| -> Tensor<3> {
             let fine = fine_features(map, boxes, &box_t, coords_host, padded, &device);
-            self.point_head.forward_features(fine, &projections, coords, coords_host, which)
+            self.point_head.forward_features(fine, &projections, coords, coords_host, which, projected.as_ref())
         };
         let own = |t: Tensor<3>| if trace { own_class(t) } else { t };
-        let (init, steps) = subdivision_schedule(&self.settings);
         let mut steps_trace = Vec::new();
 
         // Step 0: the regular grid.

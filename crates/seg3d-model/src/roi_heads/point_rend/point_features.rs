@@ -100,6 +100,28 @@ fn point_taps(map: &FeatureMap, boxes: &[[f32; 4]], coords: &[f32], padded: [usi
     taps
 }
 
+/// The cells of `map` (`[y0, y1, x0, x1]`) that the bilinear taps of points inside any of
+/// `boxes` can read (the arithmetic of [`point_taps`] at the boxes' edges, a cell of margin
+/// each side), on a padded image of `padded = [h, w]`; empty for no boxes.
+pub fn boxes_window(map: &FeatureMap, boxes: &[[f32; 4]], padded: [usize; 2]) -> [usize; 4] {
+    let [_, _, h, w] = map.tensor.dims();
+    let [ph, pw] = padded;
+    // Map coordinate of image coordinate `v` along an axis of `n` cells over `padded` pixels.
+    let cell = |v: f32, n: usize, padded: usize| ((v / padded as f32 * 2.0 - 1.0 + 1.0) * n as f32 - 1.0) / 2.0;
+    let span = |lo: f32, hi: f32, n: usize, padded: usize| {
+        let (a, b) = (cell(lo, n, padded).floor() - 1.0, cell(hi, n, padded).floor() + 3.0);
+        (a.clamp(0.0, n as f32) as usize, b.clamp(0.0, n as f32) as usize)
+    };
+    let mut rect: Option<[usize; 4]> = None;
+    for b in boxes {
+        let (y0, y1) = span(b[1].min(b[3]), b[1].max(b[3]), h, ph);
+        let (x0, x1) = span(b[0].min(b[2]), b[0].max(b[2]), w, pw);
+        let r = rect.get_or_insert([y0, y1, x0, x1]);
+        *r = [r[0].min(y0), r[1].max(y1), r[2].min(x0), r[3].max(x1)];
+    }
+    rect.unwrap_or([0, 0, 0, 0])
+}
+
 /// Fine-grained features at the points: rows `[D * P, C]` on the device, or, on the CPU
 /// backends, the map's shared host copy and the points' taps on it, which the point head's
 /// first layer samples block by block inside its product on flex (a fused sampling + GEMM:
@@ -186,5 +208,35 @@ mod tests {
         let (idx, coords) = get_uncertain_point_coords_on_grid(&u, 2, 2);
         assert_eq!(idx, vec![3, 1, 2, 3]);
         assert_eq!(&coords[..4], &[0.75, 0.75, 0.75, 0.25]);
+    }
+
+    /// Every tap of points inside the boxes (corners, edges, inside) reads inside the boxes'
+    /// window, which is clipped to the map and no larger than the boxes plus its margin.
+    #[test]
+    fn the_boxes_window_holds_every_tap_of_their_points() {
+        use crate::backbone::FeatureMaps;
+        use crate::layers::host_sampling::tap_window;
+        let (h, w, stride) = (20, 28, 4);
+        let padded = [h * stride, w * stride];
+        let maps = FeatureMaps::new(&[("p2", stride)], vec![Tensor::zeros([1, 3, h, w], &Device::flex())]);
+        let map = maps.get("p2");
+        let boxes = [[10.5f32, 7.25, 40.0, 33.0], [0.0, 0.0, 5.0, 3.5], [90.0, 60.0, 112.0, 80.0]];
+        let coords: Vec<f32> =
+            (0..boxes.len()).flat_map(|_| [0.0f32, 0.0, 1.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.5, 0.5, 0.99, 0.01]).collect();
+        let taps = point_taps(map, &boxes, &coords, padded);
+        let [ty0, ty1, tx0, tx1] = tap_window(&taps, w).expect("taps inside the map");
+        let [y0, y1, x0, x1] = boxes_window(map, &boxes, padded);
+        assert!(
+            y0 <= ty0 && ty1 <= y1 && x0 <= tx0 && tx1 <= x1,
+            "taps {:?} outside {:?}",
+            [ty0, ty1, tx0, tx1],
+            [y0, y1, x0, x1]
+        );
+        assert_eq!([y0, y1, x0, x1], [0, h, 0, w], "the last box reaches the far corner, the second the origin");
+        // The first box alone: map rows 7.25 / 4 - 0.5 = 1.31 to 33 / 4 - 0.5 = 7.75, columns
+        // 2.125 to 9.5; floors, a cell of margin before and the bilinear neighbour plus a cell
+        // after: rows 0..10, columns 1..12.
+        assert_eq!(boxes_window(map, &boxes[..1], padded), [0, 10, 1, 12]);
+        assert_eq!(boxes_window(map, &[], padded), [0, 0, 0, 0]);
     }
 }

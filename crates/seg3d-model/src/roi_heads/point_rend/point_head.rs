@@ -39,7 +39,8 @@ struct PointLayer {
 
 impl PointLayer {
     /// `fc` of `inputs` features (plus `classes` coarse values when `with_coarse`, the last
-    /// columns of the weight, as detectron2 concatenates them) to `outputs`.
+    /// columns of the weight, as detectron2 concatenates them) to `outputs`; also the host
+    /// weights `[outputs, inputs]` and bias of the feature part.
     fn load(
         w: &WeightScope<'_>,
         inputs: usize,
@@ -47,21 +48,36 @@ impl PointLayer {
         with_coarse: bool,
         outputs: usize,
         device: &Device,
-    ) -> Result<Self> {
+    ) -> Result<(Self, HostLinear)> {
         let all = inputs + if with_coarse { classes } else { 0 };
         let weight = w.host("weight", &[outputs, all, 1])?;
         let bias = w.host("bias", &[outputs])?;
         let columns = |range: std::ops::Range<usize>| -> Vec<f32> {
             weight.chunks_exact(all).flat_map(|row| row[range.clone()].iter().copied()).collect()
         };
-        let features = LinearLayer::from_weights(columns(0..inputs), bias, inputs, outputs, device)?;
+        let host = HostLinear { weight: columns(0..inputs), bias };
+        let features = LinearLayer::from_weights(host.weight.clone(), host.bias.clone(), inputs, outputs, device)?;
         let coarse = if with_coarse {
             Some(LinearLayer::from_weights(columns(inputs..all), vec![0.0; outputs], classes, outputs, device)?)
         } else {
             None
         };
-        Ok(PointLayer { features, coarse })
+        Ok((PointLayer { features, coarse }, host))
     }
+}
+
+/// A linear layer's weights `[out, in]` and bias on the host.
+struct HostLinear {
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+/// On flex, the first layer's feature product without its bias, to run on the fine map's cells
+/// (see [`StandardPointHead::project_fine`]), and the bias to add after the sampling.
+#[derive(Debug, Clone)]
+struct FineProjection {
+    product: Arc<PackedConv2d>,
+    bias: Vec<f32>,
 }
 
 /// One layer's projection of the coarse prediction (see the module header).
@@ -104,6 +120,9 @@ pub struct StandardPointHead {
     /// (bit for bit that class's column), for the logits of one class per detection.
     #[module(skip)]
     class_predictors: Vec<Arc<PackedConv2d>>,
+    /// On flex, the first fc's feature product without bias, for [`Self::project_fine`].
+    #[module(skip)]
+    fine_projection: Option<FineProjection>,
 }
 
 /// Which logits the point head computes.
@@ -126,26 +145,54 @@ impl StandardPointHead {
         device: &Device,
     ) -> Result<Self> {
         let mut fcs = Vec::new();
+        let mut first = None;
         let mut inputs = channels;
         let mut with_coarse = true;
         for i in 1..=pr.point_num_fc {
-            fcs.push(PointLayer::load(&w.pp(format!("fc{i}")), inputs, classes, with_coarse, pr.point_fc_dim, device)?);
+            let (layer, host) =
+                PointLayer::load(&w.pp(format!("fc{i}")), inputs, classes, with_coarse, pr.point_fc_dim, device)?;
+            fcs.push(layer);
+            first.get_or_insert(host);
             inputs = pr.point_fc_dim;
             with_coarse = pr.point_coarse_pred_each_layer;
         }
-        let predictor = PointLayer::load(&w.pp("predictor"), inputs, classes, with_coarse, classes, device)?;
-        Self::new(fcs, predictor, classes)
+        let (predictor, _) = PointLayer::load(&w.pp("predictor"), inputs, classes, with_coarse, classes, device)?;
+        Self::new(fcs, predictor, classes, first)
     }
 
-    /// The head of these layers, with each class's predictor on flex.
-    fn new(fcs: Vec<PointLayer>, predictor: PointLayer, classes: usize) -> Result<Self> {
+    /// The head of these layers, with (on flex) each class's predictor and, given the first
+    /// fc's host weights, its feature product without bias for [`Self::project_fine`].
+    fn new(fcs: Vec<PointLayer>, predictor: PointLayer, classes: usize, first: Option<HostLinear>) -> Result<Self> {
         let class_predictors = match predictor.features.packed() {
             Some(packed) => {
                 (0..classes).map(|k| packed.output_channel(k).map(Arc::new)).collect::<std::result::Result<_, _>>()?
             }
             None => Vec::new(),
         };
-        Ok(StandardPointHead { fcs, predictor, classes, class_predictors })
+        let fine_projection = match (fcs.first().and_then(|l| l.features.packed()), first) {
+            (Some(packed), Some(host)) => {
+                let spec = packed.spec();
+                let unbiased = vec![0.0; spec.out_channels];
+                let product = Arc::new(PackedConv2d::new(&host.weight, &unbiased, spec)?);
+                Some(FineProjection { product, bias: host.bias })
+            }
+            _ => None,
+        };
+        Ok(StandardPointHead { fcs, predictor, classes, class_predictors, fine_projection })
+    }
+
+    /// On flex, where more points will be sampled than the `rect` of the fine map holds cells
+    /// (`points` in all), the first fc's feature product applied to every cell of `rect` once
+    /// (no bias): sampling is linear, so sampling that map gives the product of the sampled
+    /// features, and each point's first layer becomes four taps instead of a row of the GEMM.
+    /// `None` where that would not save work, or off flex.
+    pub(crate) fn project_fine(&self, map: &HostWindow, rect: [usize; 4], points: usize) -> Result<Option<HostWindow>> {
+        let Some(projection) = &self.fine_projection else { return Ok(None) };
+        let [y0, y1, x0, x1] = rect;
+        if points <= (y1 - y0) * (x1 - x0) {
+            return Ok(None);
+        }
+        Ok(Some(map.project(rect, &projection.product)?))
     }
 
     /// The projections of the coarse prediction `coarse [D, K, S, S]` that [`Self::forward`]
@@ -184,7 +231,14 @@ impl StandardPointHead {
         coords: Tensor<3>,
         coords_host: &[f32],
     ) -> Tensor<3> {
-        self.forward_features(FineFeatures::Rows(Box::new(fine_rows)), coarse, coords, coords_host, PointLogits::All)
+        self.forward_features(
+            FineFeatures::Rows(Box::new(fine_rows)),
+            coarse,
+            coords,
+            coords_host,
+            PointLogits::All,
+            None,
+        )
     }
 
     /// [`Self::forward`] on [`FineFeatures`], for all classes or one per detection. On flex,
@@ -199,11 +253,12 @@ impl StandardPointHead {
         coords: Tensor<3>,
         coords_host: &[f32],
         which: PointLogits<'_>,
+        projected: Option<&HostWindow>,
     ) -> Tensor<3> {
         let [d, p, _] = coords.dims();
         let device = coords.device();
         if let FineFeatures::Host { window, taps } = &fine
-            && let Some(logits) = self.forward_chain(window, taps, coarse, coords_host, d, which)
+            && let Some(logits) = self.forward_chain((window, taps), projected, coarse, coords_host, d, which)
         {
             return match which {
                 PointLogits::All => to_device(logits, [d, p, self.classes], &device).swap_dims(1, 2),
@@ -261,8 +316,8 @@ impl StandardPointHead {
     /// packed or a projection is not on the host (the other backends).
     fn forward_chain(
         &self,
-        window: &HostWindow,
-        fine_taps: &Taps,
+        (window, fine_taps): (&HostWindow, &Taps),
+        projected: Option<&HostWindow>,
         coarse: &CoarseProjections,
         coords_host: &[f32],
         d: usize,
@@ -298,7 +353,20 @@ impl StandardPointHead {
                 relu,
             })
             .collect();
-        let fill = |first: usize, buf: &mut [f32]| window.apply_rows(fine_taps, first, buf);
+        // With the projected fine map, the first fc is its taps there plus its epilogue, and the
+        // chain starts at the second layer.
+        let projected = match (projected, &self.fine_projection) {
+            (Some(map), Some(fp)) if self.fcs.len() >= 2 && map.covers(fine_taps) => Some((map, fp)),
+            _ => None,
+        };
+        let first_coarse = chain[0].residual;
+        if projected.is_some() {
+            chain.remove(0);
+        }
+        let fill = |first: usize, buf: &mut [f32]| match projected {
+            Some((map, fp)) => projected_first_layer(map, fine_taps, &fp.bias, first_coarse, first, buf),
+            None => window.apply_rows(fine_taps, first, buf),
+        };
         // The rows and the residuals are sized from the same taps; a mismatch is a bug in this
         // wiring, as for the conv ops (`flex_conv.rs`).
         let wiring = |e: seg3d_kernels::KernelError| panic!("point head on flex: {e} (a bug in the model's wiring)");
@@ -335,6 +403,37 @@ impl StandardPointHead {
                 forward_chain(&chain, rows, fill, &mut out, 1, finish).unwrap_or_else(wiring);
                 Some(out)
             }
+        }
+    }
+}
+
+/// The first fc's output rows from row `first` on, from the projected fine `map` (its feature
+/// product without bias, [`StandardPointHead::project_fine`]): each point's taps there, then
+/// the bias, the coarse term (`coarse(first, buf)`, if any) and the ReLU, as the layer's
+/// epilogue adds them to its product.
+fn projected_first_layer(
+    map: &HostWindow,
+    taps: &Taps,
+    bias: &[f32],
+    coarse: Option<RowSource<'_>>,
+    first: usize,
+    buf: &mut [f32],
+) {
+    map.apply_rows(taps, first, buf);
+    let c = bias.len();
+    let mut terms = Vec::new();
+    if let Some(coarse) = coarse {
+        terms.resize(buf.len(), 0.0);
+        coarse(first, &mut terms);
+    }
+    for (j, row) in buf.chunks_exact_mut(c).enumerate() {
+        let term = terms.get(j * c..(j + 1) * c);
+        for (i, v) in row.iter_mut().enumerate() {
+            let mut y = *v + bias[i];
+            if let Some(t) = term {
+                y += t[i];
+            }
+            *v = y.max(0.0);
         }
     }
 }
@@ -404,9 +503,13 @@ mod tests {
                         .expect("valid layer"),
                 ),
             };
-            let head =
-                StandardPointHead::new(vec![layer(c, hidden, 1), layer(hidden, hidden, 5)], layer(hidden, k, 9), k)
-                    .expect("valid head");
+            let head = StandardPointHead::new(
+                vec![layer(c, hidden, 1), layer(hidden, hidden, 5)],
+                layer(hidden, k, 9),
+                k,
+                None,
+            )
+            .expect("valid head");
             let coarse = to_device(vals(d * k * s * s, 13), [d, k, s, s], &device);
             let projections = head.project_coarse(&coarse).expect("projects");
             let coords_host: Vec<f32> =
@@ -423,7 +526,7 @@ mod tests {
             let unfused = floats(head.forward(rows, &projections, coords.clone(), &coords_host)).expect("reads back");
             let fine = FineFeatures::Host { window: &window, taps: taps.clone() };
             let all = PointLogits::All;
-            let fused = head.forward_features(fine, &projections, coords.clone(), &coords_host, all);
+            let fused = head.forward_features(fine, &projections, coords.clone(), &coords_host, all, None);
             let fused = floats(fused).expect("reads back");
             assert_eq!(fused.len(), d * k * p);
             assert!(fused.iter().any(|v| *v != 0.0), "{device:?}: all logits zero");
@@ -431,7 +534,8 @@ mod tests {
             // One class per detection: those channels of all the logits, bit for bit.
             let labels = [2, 0, 3];
             let fine = FineFeatures::Host { window: &window, taps };
-            let own = head.forward_features(fine, &projections, coords, &coords_host, PointLogits::Own(&labels));
+            let own = PointLogits::Own(&labels);
+            let own = head.forward_features(fine, &projections, coords, &coords_host, own, None);
             assert_eq!(own.dims(), [d, 1, p]);
             let own = floats(own).expect("reads back");
             for (di, &l) in labels.iter().enumerate() {
@@ -439,5 +543,67 @@ mod tests {
                 assert_eq!(&own[di * p..(di + 1) * p], expected, "{device:?}: detection {di}, class {l}");
             }
         }
+    }
+
+    /// The first fc from the projected fine map (its product on every cell, then each point's
+    /// taps, bias, coarse term and ReLU) against the layer on the sampled rows (the taps, then
+    /// the product with bias and coarse term fused). Both round differently; each is within
+    /// `γ_{C+8} (S + |b| + |r|)` of the exact value, `S = Σ_t |w_t| Σ_c |F_tc| |W_oc|` (C
+    /// products per cell or point, up to four taps, the bias and the coarse term, with the
+    /// error of the inner sum carried through the outer weights), so they differ by at most
+    /// twice that, ReLU being 1-Lipschitz. The coarse term's value is the same in both. The
+    /// projection covers only the cells under the points (a window copied out of the map).
+    #[test]
+    fn the_projected_fine_map_gives_the_first_layer_within_its_rounding_bound() {
+        let (rows, c, out, side) = (500, 40, 24, 11);
+        let vals = |n: usize, seed: usize| -> Vec<f32> {
+            (0..n).map(|i| (((i * 7919 + seed * 104_729) % 2003) as f32 / 1001.5 - 1.0) * 0.5).collect()
+        };
+        let device = Device::flex();
+        let (weight, bias) = (vals(out * c, 3), vals(out, 4));
+        let layer = LinearLayer::from_weights(weight.clone(), bias.clone(), c, out, &device).expect("valid layer");
+        let unbiased = PackedConv2d::new(&weight, &vec![0.0; out], layer.packed().expect("flex packs").spec())
+            .expect("valid layer");
+        let map = HostWindow::from_table(vals(side * side * c, 5), c, side);
+        // Points in the middle of the map, so their taps reach a window of it only.
+        let mut taps = Taps::new();
+        for i in 0..rows {
+            let (x, y) = (2.0 + (i * 37 % 101) as f32 / 17.0, 3.0 + (i * 53 % 97) as f32 / 19.0);
+            taps.push_bilinear(x, y, [side, side], 0);
+            taps.close_output();
+        }
+        let rect = crate::layers::host_sampling::tap_window(&taps, side).expect("non-zero taps");
+        assert!(rect[1] - rect[0] < side && rect[3] - rect[2] < side, "a window of the map: {rect:?}");
+        let projected = map.project(rect, &unbiased).expect("sizes match");
+        assert!(projected.covers(&taps));
+        let terms = vals(rows * out, 6);
+        let coarse = |first: usize, buf: &mut [f32]| buf.copy_from_slice(&terms[first * out..first * out + buf.len()]);
+        let mut got = vec![f32::NAN; rows * out];
+        projected_first_layer(&projected, &taps, &bias, Some(&coarse), 0, &mut got);
+        let sampled = to_device(map.apply(&taps), [rows, c], &device);
+        let expected = layer.forward_residual(sampled, to_device(terms.clone(), [rows, out], &device), true);
+        let expected = floats(expected).expect("reads back");
+        let table = vals(side * side * c, 5);
+        let bound = 2.0 * seg3d_kernels::gamma(c + 8);
+        let mut positive = 0;
+        for j in 0..rows {
+            for o in 0..out {
+                let mut s = 0f64;
+                for t in taps.offsets[j]..taps.offsets[j + 1] {
+                    let cell = &table[taps.index[t] * c..(taps.index[t] + 1) * c];
+                    let dot: f64 = cell
+                        .iter()
+                        .zip(&weight[o * c..(o + 1) * c])
+                        .map(|(f, w)| (f64::from(*f) * f64::from(*w)).abs())
+                        .sum();
+                    s += f64::from(taps.weight[t]).abs() * dot;
+                }
+                let limit = bound * (s + f64::from(bias[o]).abs() + f64::from(terms[j * out + o]).abs());
+                let (a, b) = (got[j * out + o], expected[j * out + o]);
+                positive += usize::from(b > 0.0);
+                assert!(f64::from(a - b).abs() <= limit, "row {j}, output {o}: {a} against {b}, bound {limit:e}");
+            }
+        }
+        assert!(positive > rows * out / 4, "most outputs are not cut by the ReLU: {positive}");
     }
 }
