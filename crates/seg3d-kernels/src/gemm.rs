@@ -3,6 +3,8 @@
 //! panel of `B` in L1 while the micro-kernel sweeps the rows. Callers split the rows of a conv
 //! into such blocks and run the blocks on rayon's threads.
 
+use std::ops::Range;
+
 use crate::isa::KernelOp;
 use crate::microkernel::{Kernel, TileArgs, TileEpilogue};
 use crate::packed::{AlignedBuf, PackedMatrix};
@@ -21,7 +23,8 @@ pub(crate) struct BlockEpilogue<'a> {
     pub(crate) relu: bool,
 }
 
-/// `c[i] = a[i] * b`, then the epilogue, for every row `i` of the block.
+/// `c[i] = a[i] * b`, then the epilogue, for every row `i` of the block, in the columns of
+/// `b`'s `panels`.
 ///
 /// # Safety
 /// `a[i]` is readable at `0..b.k`, `c[i]` writable at `0..b.n` and the rows of `c` (and of
@@ -35,15 +38,17 @@ pub(crate) unsafe fn gemm_block<K: Kernel>(
     a: &[*const f32],
     c: &[*mut f32],
     epilogue: Option<&BlockEpilogue<'_>>,
+    panels: Range<usize>,
 ) {
     debug_assert_eq!(b.nr, 2 * K::F32_LANES);
+    debug_assert!(panels.end <= b.panels());
     debug_assert_eq!(a.len(), c.len());
     let m = a.len();
     let mut k0 = 0;
     while k0 < b.k {
         let kc = KC.min(b.k - k0);
         let last = k0 + kc == b.k;
-        for p in 0..b.panels() {
+        for p in panels.clone() {
             let col = p * b.nr;
             let n_valid = b.nr.min(b.n - col);
             // SAFETY: the panel holds `b.k * nr` values.
@@ -92,6 +97,7 @@ pub(crate) struct BlockOp<'a> {
     a: &'a [*const f32],
     c: &'a [*mut f32],
     epilogue: Option<&'a BlockEpilogue<'a>>,
+    panels: Range<usize>,
 }
 
 impl<'a> BlockOp<'a> {
@@ -103,7 +109,13 @@ impl<'a> BlockOp<'a> {
         c: &'a [*mut f32],
         epilogue: Option<&'a BlockEpilogue<'a>>,
     ) -> Self {
-        BlockOp { b, a, c, epilogue }
+        BlockOp { b, a, c, epilogue, panels: 0..b.panels() }
+    }
+
+    /// Only the columns of `panels` (a range of `b`'s panels).
+    pub(crate) fn panels(self, panels: Range<usize>) -> Self {
+        debug_assert!(panels.end <= self.b.panels());
+        BlockOp { panels, ..self }
     }
 }
 
@@ -113,6 +125,6 @@ impl KernelOp for BlockOp<'_> {
     #[inline(always)]
     fn run<K: Kernel>(self, kernel: K) {
         // SAFETY: `BlockOp::new`'s caller vouched for the contract.
-        unsafe { gemm_block(kernel, self.b, self.a, self.c, self.epilogue) }
+        unsafe { gemm_block(kernel, self.b, self.a, self.c, self.epilogue, self.panels) }
     }
 }

@@ -124,6 +124,9 @@ fn gemm_1x1_matches_the_reference() {
             shape(17, 33, 1, 2, 0, [2, 7, 9]),
             shape(300, 20, 1, 2, 0, [1, 6, 5]),
             shape(8, 16, 1, 1, 0, [2, 13, 11]),
+            // Weights of 1.7 MB (past a core's L2) on 13 rows: a fully connected layer on a few
+            // detections, its columns split between tasks.
+            shape(2048, 200, 1, 1, 0, [13, 1, 1]),
         ],
     );
 }
@@ -157,6 +160,9 @@ fn im2col_matches_the_reference() {
             shape(40, 7, 3, 2, 1, [1, 7, 6]),
             // PointRend's 2x2/2 without padding.
             shape(5, 7, 2, 2, 0, [1, 8, 6]),
+            // 4096 x 100 weights (1.6 MB) on 4 output pixels: columns split between tasks, each
+            // building its own copy of the rows.
+            shape(1024, 100, 2, 2, 0, [1, 4, 4]),
             shape(6, 5, 3, 1, 1, [1, 9, 7]),
             shape(4, 3, 1, 1, 1, [1, 3, 4]),
         ],
