@@ -1,7 +1,8 @@
 //! Building blocks (detectron2's `layers/`, torchvision's `ops/`): convolution and linear
 //! layers loaded from a weights file, the fused conv op (a backend extension; flex runs it on
 //! seg3d-kernels), the frozen batch norm folded into them, NMS, RoIAlign,
-//! the host sampling kernels, host top-k, mask pasting and Pillow's resize.
+//! the host sampling kernels, host top-k, 2x bilinear upsampling, mask pasting and Pillow's
+//! resize.
 
 pub mod conv;
 mod flex_conv;
@@ -14,3 +15,4 @@ pub mod paste_masks;
 pub mod pil_resize;
 pub mod roi_align;
 pub mod top_k;
+pub mod upsample;

@@ -32,7 +32,9 @@ use crate::backbone::FeatureMaps;
 use crate::config::{ModelConfig, PointRendConfig};
 use crate::error::{ModelError, Result};
 use crate::layers::conv::{Conv2dLayer, ConvSpec};
+use crate::layers::host_sampling::on_host;
 use crate::layers::linear::LinearLayer;
+use crate::layers::upsample::upsample_2x_bilinear;
 use crate::roi_heads::mask_head::mask_classes;
 use crate::transfer::{self, index_tensor, to_device};
 use crate::weights::WeightScope;
@@ -64,6 +66,98 @@ pub struct PointRendOutput {
     pub logits: Tensor<4>,
     /// Per-step tensors, when traced.
     pub steps: Vec<StepTrace>,
+}
+
+/// The predicted-class logits of every detection on the current step's `S x S` grid: on the
+/// host for the CPU backends (each step's upsampling, uncertainty and write-back are then a pass
+/// or two over host memory, the maps split across threads), else `[D, 1, S, S]` on the device.
+enum LogitsGrid {
+    /// `D` row-major `side x side` maps.
+    Host { values: Vec<f32>, maps: usize, side: usize },
+    /// `[D, 1, S, S]` (boxed: a `Tensor` is a large value).
+    Device(Box<Tensor<4>>),
+}
+
+impl LogitsGrid {
+    /// The grid of `logits [D, 1, S, S]`, read to the host on the CPU backends.
+    fn new(logits: Tensor<4>) -> Result<Self> {
+        let [maps, _, side, _] = logits.dims();
+        Ok(if on_host(&logits.device()) {
+            LogitsGrid::Host { values: transfer::floats(logits)?, maps, side }
+        } else {
+            LogitsGrid::Device(Box::new(logits))
+        })
+    }
+
+    fn side(&self) -> usize {
+        match self {
+            LogitsGrid::Host { side, .. } => *side,
+            LogitsGrid::Device(t) => t.dims()[2],
+        }
+    }
+
+    /// Upsampled 2x, bilinear, `align_corners = false` (detectron2's `interpolate`).
+    fn upsampled(self) -> Self {
+        match self {
+            LogitsGrid::Host { values, maps, side } => {
+                LogitsGrid::Host { values: upsample_2x_bilinear(&values, maps, side), maps, side: 2 * side }
+            }
+            LogitsGrid::Device(t) => {
+                let side = 2 * t.dims()[2];
+                let options = InterpolateOptions::new(InterpolateMode::Bilinear)
+                    .with_align_corners(false)
+                    .with_output_size([side, side]);
+                LogitsGrid::Device(Box::new(interpolate(*t, options)))
+            }
+        }
+    }
+
+    /// The uncertainty `-|logit|` of every cell, `D` rows of `S * S`, on the host.
+    fn uncertainty(&self) -> Result<Vec<f32>> {
+        match self {
+            LogitsGrid::Host { values, .. } => Ok(values.iter().map(|v| -v.abs()).collect()),
+            LogitsGrid::Device(t) => {
+                let [d, _, s, _] = t.dims();
+                transfer::floats((**t).clone().abs().neg().reshape([d, s * s]))
+            }
+        }
+    }
+
+    /// The grid with cells `chosen` (`D` rows of `P` flat indices) set to `values [D, 1, P]`.
+    fn assign(self, chosen: &[i64], values: Tensor<3>) -> Result<Self> {
+        let [d, _, p] = values.dims();
+        match self {
+            LogitsGrid::Host { values: mut values_host, maps, side } => {
+                let new = transfer::floats(values)?;
+                for (i, (&cell, v)) in chosen.iter().zip(new).enumerate() {
+                    values_host[(i / p) * side * side + cell as usize] = v;
+                }
+                Ok(LogitsGrid::Host { values: values_host, maps, side })
+            }
+            LogitsGrid::Device(t) => {
+                let [_, _, s, _] = t.dims();
+                let idx = index_tensor(chosen.to_vec(), &values.device()).reshape([d, 1, p]);
+                let t = t.reshape([d, 1, s * s]).scatter(2, idx, values, IndexingUpdateOp::Assign);
+                Ok(LogitsGrid::Device(Box::new(t.reshape([d, 1, s, s]))))
+            }
+        }
+    }
+
+    /// [`Self::tensor`], consuming the grid.
+    fn into_tensor(self, device: &Device) -> Tensor<4> {
+        match self {
+            LogitsGrid::Host { values, maps, side } => to_device(values, [maps, 1, side, side], device),
+            LogitsGrid::Device(t) => *t,
+        }
+    }
+
+    /// The grid as `[D, 1, S, S]` on `device`.
+    fn tensor(&self, device: &Device) -> Tensor<4> {
+        match self {
+            LogitsGrid::Host { values, maps, side } => to_device(values.clone(), [*maps, 1, *side, *side], device),
+            LogitsGrid::Device(t) => (**t).clone(),
+        }
+    }
 }
 
 /// detectron2 `_init_point_head`: start at the coarse side and double while four times the
@@ -227,7 +321,7 @@ impl PointRendMaskHead {
         let grid = regular_grid(init).repeat(d);
         let coords = to_device(grid.clone(), [d, init * init, 2], &device);
         let first = point_logits(&grid, coords.clone());
-        let mut logits = own(first.clone()).reshape([d, 1, init, init]);
+        let mut logits = LogitsGrid::new(own(first.clone()).reshape([d, 1, init, init]))?;
         if trace {
             let idx: Vec<i64> = (0..(init * init) as i64).collect();
             let idx = index_tensor(idx, &device).reshape([1, init * init]).expand([d, init * init]);
@@ -235,38 +329,28 @@ impl PointRendMaskHead {
                 point_indices: idx,
                 point_coords: coords,
                 point_logits: first,
-                logits: logits.clone(),
+                logits: logits.tensor(&device),
             });
         }
-        let mut side = init;
         for _ in 0..steps {
-            side *= 2;
-            logits = interpolate(
-                logits,
-                InterpolateOptions::new(InterpolateMode::Bilinear)
-                    .with_align_corners(false)
-                    .with_output_size([side, side]),
-            );
+            logits = logits.upsampled();
+            let side = logits.side();
             let n = self.settings.subdivision_num_points.min(side * side);
-            // Uncertainty is -|logit| of the predicted class.
-            let uncertainty = transfer::floats(logits.clone().abs().neg().reshape([d, side * side]))?;
-            let (chosen, coords_host) = get_uncertain_point_coords_on_grid(&uncertainty, side, n);
-            let idx: Tensor<2, Int> = index_tensor(chosen, &device).reshape([d, n]);
+            let (chosen, coords_host) = get_uncertain_point_coords_on_grid(&logits.uncertainty()?, side, n);
             let coords = to_device(coords_host.clone(), [d, n, 2], &device);
             let step_logits = point_logits(&coords_host, coords.clone());
-            logits = logits
-                .reshape([d, 1, side * side])
-                .scatter(2, idx.clone().reshape([d, 1, n]), own(step_logits.clone()), IndexingUpdateOp::Assign)
-                .reshape([d, 1, side, side]);
-            if trace {
+            let idx = trace.then(|| index_tensor(chosen.clone(), &device).reshape([d, n]));
+            logits = logits.assign(&chosen, own(step_logits.clone()))?;
+            if let Some(idx) = idx {
                 steps_trace.push(StepTrace {
                     point_indices: idx,
                     point_coords: coords,
                     point_logits: step_logits,
-                    logits: logits.clone(),
+                    logits: logits.tensor(&device),
                 });
             }
         }
+        let logits = logits.into_tensor(&device);
         Ok(PointRendOutput { coarse_features, coarse_logits: coarse, logits, steps: steps_trace })
     }
 }

@@ -5,6 +5,7 @@
 
 use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
 use burn::tensor::{Device, Tensor};
+use rayon::prelude::*;
 
 use crate::backbone::FeatureMap;
 use crate::layers::host_sampling::{HostWindow, Taps, apply_taps};
@@ -40,12 +41,11 @@ pub fn regular_grid(side: usize) -> Vec<f32> {
 /// uncertainty map (rows of `uncertainty`, higher is more uncertain), the `n` most uncertain
 /// cells, as flat indices and as the cell centres `(x, y)` in [0, 1] (computed in f32 as
 /// detectron2 does: `col * step + step / 2`). The selection runs on the host (see
-/// [`crate::layers::top_k`]).
+/// [`crate::layers::top_k`]), the detections split across rayon's threads.
 pub fn get_uncertain_point_coords_on_grid(uncertainty: &[f32], side: usize, n: usize) -> (Vec<i64>, Vec<f32>) {
-    let indices: Vec<i64> = uncertainty
-        .chunks_exact(side * side)
-        .flat_map(|row| top_k_descending(row, n).into_iter().map(|i| i as i64))
-        .collect();
+    let per_detection: Vec<Vec<usize>> =
+        uncertainty.par_chunks_exact(side * side).map(|row| top_k_descending(row, n)).collect();
+    let indices: Vec<i64> = per_detection.into_iter().flatten().map(|i| i as i64).collect();
     let step = 1.0 / side as f32;
     let coords = indices
         .iter()
