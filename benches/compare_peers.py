@@ -23,6 +23,7 @@ Run from the repository root, on an idle machine:
     $SEG3D_REF_VENV/bin/python benches/compare_peers.py                # everything (long)
     $SEG3D_REF_VENV/bin/python benches/compare_peers.py --quick        # smoke test: 1 run, N=10
     ... --sides torch,ort --detections 100 --runs 7 --backends flex,ndarray --json out.json
+    ... --alternate 5          # seg3d's PointRend / Mask R-CNN, the two in turn, 5 rounds per N
 
 Inputs: the TUM desk frame (640x480, resized by both models to 800x1067) from
 $SEG3D_SAMPLE_DATA or data/rgbd of the repository (tum_desk/color.png); the script stops with an
@@ -281,6 +282,9 @@ def main() -> int:
     ap.add_argument("--seg3d-bin", type=Path,
                     help="run this prebuilt stage_times binary instead of cargo bench (e.g. one built elsewhere)")
     ap.add_argument("--quick", action="store_true", help="smoke test: 1 run, no warm-up, N=10")
+    ap.add_argument("--alternate", type=int, metavar="K",
+                    help="seg3d only: K rounds of one Mask R-CNN and one PointRend process in turn per N "
+                         "(each --warmup warm-ups + 1 run), for their ratio in the same windows of the machine's speed")
     args = ap.parse_args()
     if args.quick:
         args.runs, args.warmup, args.detections = 1, 0, "10"
@@ -318,6 +322,9 @@ def main() -> int:
             die(f"preparation failed (exit {rc})")
     if "seg3d" in sides and not args.seg3d_bin:
         build_seg3d(args)
+
+    if args.alternate:
+        return alternate(args, images, ns, backends)
 
     # 2. the runs
     report = {"args": {k: str(v) for k, v in vars(args).items()}, "cases": []}
@@ -375,6 +382,54 @@ def main() -> int:
         say(f"wrote {args.json}")
     failed = [c for case in report["cases"] for c in case["checks"].values() if not c["ok"]] + \
              [r for case in report["cases"] for r in case["records"].values() if "error" in r]
+    return 1 if failed else 0
+
+
+def alternate(args, images: list, ns: list, backends: list) -> int:
+    """seg3d's two models in turn, one process each per round, so that both see the same windows
+    of the machine's speed (which drifts by 1.3x within minutes on shared machines): prints per
+    N the medians and each round's PointRend / Mask R-CNN ratio."""
+    args.runs = 1
+    infos = {m: json.loads((args.cache / f"{name}.json").read_text())
+             for m, name in (("maskrcnn", TV_NAME), ("pointrend", PRN_NAME))}
+    report = {"args": {k: str(v) for k, v in vars(args).items()}, "alternate": []}
+    lines = [f"## seg3d PointRend / Mask R-CNN, alternating ({time.strftime('%Y-%m-%d')}, --threads {args.threads}, "
+             f"{args.alternate} rounds of {args.warmup} warm-up + 1 run each; times in ms)", "",
+             "| backend | N | Mask R-CNN (head) | PointRend (head) | PointRend / Mask R-CNN per round | median ratio | peak RSS MB |",
+             "|---|---|---|---|---|---|---|"]
+    failed = 0
+    for image in images:
+        for n in ns:
+            for b in backends:
+                runs = {"maskrcnn": [], "pointrend": []}
+                for _ in range(args.alternate):
+                    for model, name in (("maskrcnn", TV_NAME), ("pointrend", PRN_NAME)):
+                        info = infos[model]
+                        r = seg3d_side(args, name, b, image, n, thresh_for(info, image, n))
+                        cached = info.get("images", {}).get(image_key(image, info), {}).get("detections")
+                        ok = "error" not in r and cached is not None and compare(cached[:n], r["detections"])["ok"]
+                        if not ok:
+                            say(f"{model} N={n}: {r.get('error') or 'detections differ from the reference'}")
+                            failed += 1
+                            continue
+                        runs[model].append(r)
+                pairs = list(zip(runs["maskrcnn"], runs["pointrend"]))
+                if not pairs:
+                    continue
+                e2e = lambda r: r["end_to_end_ms"][0]
+                head = lambda r: r["stages_ms"]["mask_head"][0]
+                ratios = [e2e(p) / e2e(m) for m, p in pairs]
+                med = {k: statistics.median(e2e(r) for r in v) for k, v in runs.items()}
+                heads = {k: statistics.median(head(r) for r in v) for k, v in runs.items()}
+                rss = {k: max(r["peak_rss_kb"] for r in v) // 1024 for k, v in runs.items()}
+                lines.append(f"| {b} | {n} | {med['maskrcnn']:.0f} ({heads['maskrcnn']:.0f}) | {med['pointrend']:.0f} "
+                             f"({heads['pointrend']:.0f}) | {' '.join(f'{x:.2f}' for x in ratios)} | "
+                             f"**{statistics.median(ratios):.2f}x** | {rss['maskrcnn']} / {rss['pointrend']} |")
+                report["alternate"].append({"backend": b, "image": str(image), "n": n, "runs": runs, "ratios": ratios})
+    print("\n".join(lines), flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=1))
+        say(f"wrote {args.json}")
     return 1 if failed else 0
 
 
