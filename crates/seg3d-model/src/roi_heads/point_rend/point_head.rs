@@ -13,6 +13,11 @@
 //! covers every detection's points. On the CPU backends the projections are sampled on the
 //! host (each tap one contiguous multiply-add over the channels, the taps shared by every
 //! layer), on the GPU by `grid_sample`.
+//!
+//! On flex the whole MLP is one [`seg3d_kernels::forward_chain`]: per block of points, the
+//! fine features and each layer's coarse term are sampled and every layer applied while the
+//! block is in cache. The same linearity serves the first layer's features where it saves
+//! work ([`StandardPointHead::project_fine`]): `x(p) W_1 = (F W_1)(p)` for the fine map `F`.
 
 use std::sync::Arc;
 
