@@ -329,7 +329,9 @@ impl StandardPointHead {
         which: PointLogits<'_>,
     ) -> Option<Vec<f32>> {
         let rows = fine_taps.outputs();
-        if rows == 0 {
+        // Without fcs the one-class predictor would leave the chain no layer: the rows then
+        // take the generic path.
+        if rows == 0 || (self.fcs.is_empty() && matches!(which, PointLogits::Own(_))) {
             return None;
         }
         let mut convs = Vec::new();
@@ -484,7 +486,7 @@ mod tests {
     /// which takes the rows either way. The logits of one class per detection (the predictor
     /// reduced to that class's layer on flex) are those classes' channels, bit for bit.
     /// 3 x 300 points are more than one block of the product, and a block holds points of two
-    /// detections.
+    /// detections. A head without fcs (the predictor on the fine features) gives the same.
     #[test]
     fn fused_fine_sampling_gives_the_logits_of_the_materialised_rows() {
         let (d, p, s, k, c, hidden, side) = (3, 300, 7, 4, 24, 16, 9);
@@ -493,7 +495,8 @@ mod tests {
         };
         #[allow(deprecated)] // ndarray is deprecated upstream but still one of our backends
         let devices = [Device::flex(), Device::ndarray()];
-        for device in devices {
+        // Two fcs, and none (the predictor straight on the fine features).
+        for (device, fcs) in devices.iter().flat_map(|d| [(d.clone(), 2), (d.clone(), 0)]) {
             let layer = |inputs: usize, outputs: usize, seed: usize| PointLayer {
                 features: LinearLayer::from_weights(
                     vals(outputs * inputs, seed),
@@ -508,13 +511,11 @@ mod tests {
                         .expect("valid layer"),
                 ),
             };
-            let head = StandardPointHead::new(
-                vec![layer(c, hidden, 1), layer(hidden, hidden, 5)],
-                layer(hidden, k, 9),
-                k,
-                None,
-            )
-            .expect("valid head");
+            let (layers, predictor_inputs) = match fcs {
+                0 => (Vec::new(), c),
+                _ => (vec![layer(c, hidden, 1), layer(hidden, hidden, 5)], hidden),
+            };
+            let head = StandardPointHead::new(layers, layer(predictor_inputs, k, 9), k, None).expect("valid head");
             let coarse = to_device(vals(d * k * s * s, 13), [d, k, s, s], &device);
             let projections = head.project_coarse(&coarse).expect("projects");
             let coords_host: Vec<f32> =
@@ -534,8 +535,8 @@ mod tests {
             let fused = head.forward_features(fine, &projections, coords.clone(), &coords_host, all, None);
             let fused = floats(fused).expect("reads back");
             assert_eq!(fused.len(), d * k * p);
-            assert!(fused.iter().any(|v| *v != 0.0), "{device:?}: all logits zero");
-            assert_eq!(fused, unfused, "{device:?}");
+            assert!(fused.iter().any(|v| *v != 0.0), "{device:?}, {fcs} fcs: all logits zero");
+            assert_eq!(fused, unfused, "{device:?}, {fcs} fcs");
             // One class per detection: those channels of all the logits, bit for bit.
             let labels = [2, 0, 3];
             let fine = FineFeatures::Host { window: &window, taps };
@@ -545,7 +546,7 @@ mod tests {
             let own = floats(own).expect("reads back");
             for (di, &l) in labels.iter().enumerate() {
                 let expected = &fused[(di * k + l) * p..(di * k + l + 1) * p];
-                assert_eq!(&own[di * p..(di + 1) * p], expected, "{device:?}: detection {di}, class {l}");
+                assert_eq!(&own[di * p..(di + 1) * p], expected, "{device:?}, {fcs} fcs: detection {di}, class {l}");
             }
         }
     }
