@@ -31,28 +31,3 @@ pub(crate) fn forward(call: &ConvCall<'_>, weights: &PackedMatrix, out: &mut [f3
     // `call`; the weights were packed for the call's machine; `out` was checked by the caller.
     unsafe { gemm_over_pixels(call, weights, out, |_| (), a_rows) }
 }
-
-/// Runs the conv on input rows made block by block: `fill(first, buf)` writes the
-/// `buf.len() / C_in` rows from row `first` on into the task's scratch, which the block's GEMM
-/// then reads. The rows of the whole call never exist at once; the blocks and their sums are
-/// those of [`forward`] on the same rows, so the results are the same bit for bit.
-pub(crate) fn forward_filled(
-    call: &ConvCall<'_>,
-    weights: &PackedMatrix,
-    out: &mut [f32],
-    fill: &(dyn Fn(usize, &mut [f32]) + Sync),
-) {
-    let cin = call.spec.in_channels;
-    let a_rows = |scratch: &mut Vec<f32>, pixels: Range<usize>, rows: &mut Vec<*const f32>| {
-        let n = pixels.len();
-        fill(pixels.start, &mut scratch[..n * cin]);
-        let base = scratch.as_ptr();
-        // SAFETY: row `i < n` of the scratch starts at `i * cin`, inside its `block * cin` values.
-        rows.extend((0..n).map(|i| unsafe { base.add(i * cin) }));
-    };
-    // SAFETY: the rows point into the task's scratch, which holds them unchanged until the
-    // block's GEMM is done (the next block of the task refills it only after); `cin =
-    // weights.k`; the weights were packed for the call's machine; `out` was checked by the
-    // caller.
-    unsafe { gemm_over_pixels(call, weights, out, |block| vec![0f32; block * cin], a_rows) }
-}

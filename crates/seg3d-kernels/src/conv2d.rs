@@ -2,6 +2,7 @@
 
 use crate::bound::layer_bound;
 use crate::call::{ConvCall, Grid, Shape};
+use crate::chain::{ChainLayer, RowSource, forward_chain};
 use crate::conv1x1;
 use crate::error::{KernelError, Result};
 use crate::im2col;
@@ -137,7 +138,7 @@ impl PackedConv2d {
     /// block of rows is made by the task that multiplies it, into a scratch of one block, so
     /// the whole input never exists at once (a gather, bilinear sampling or any other row
     /// source fused with the GEMM). The results are those of [`PackedConv2d::forward`] on the
-    /// same rows, bit for bit.
+    /// same rows, bit for bit. It is [`crate::forward_chain`] of this one layer.
     pub fn forward_rows(
         &self,
         rows: usize,
@@ -145,16 +146,15 @@ impl PackedConv2d {
         out: &mut [f32],
         epilogue: Epilogue<'_>,
     ) -> Result<()> {
-        let matrix = self.rows_matrix()?;
         let cout = self.spec.out_channels;
         let layout = || format!("[{rows}, {cout}]");
-        if check_output(&[rows, cout], out.len(), &epilogue, layout)? == 0 {
-            return Ok(());
-        }
-        let grid = Grid { h: rows, w: 1 };
-        let call = self.call(Shape { input: grid, output: grid, images: 1 }, &[], epilogue);
-        conv1x1::forward_filled(&call, matrix, out, &fill);
-        Ok(())
+        check_output(&[rows, cout], out.len(), &epilogue, layout)?;
+        let residual = epilogue.residual.map(|r| {
+            move |first: usize, buf: &mut [f32]| buf.copy_from_slice(&r[first * cout..first * cout + buf.len()])
+        });
+        let layer =
+            ChainLayer { conv: self, residual: residual.as_ref().map(|f| f as RowSource<'_>), relu: epilogue.relu };
+        forward_chain(&[layer], rows, fill, out, cout, |_, last, out| out.copy_from_slice(last))
     }
 
     /// The weights of a 1x1 conv of stride 1 packed for [`Algorithm::Gemm1x1`] (a linear layer

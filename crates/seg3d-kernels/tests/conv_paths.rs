@@ -258,25 +258,49 @@ fn exact_integer_convs_agree_bit_for_bit() {
     }
 }
 
+/// A linear layer's test data: `rows` input rows of `cin`, weights and bias for `cout` outputs,
+/// a residual, and the 1x1 spec.
+struct LinearCase {
+    input: Vec<f32>,
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+    residual: Vec<f32>,
+    spec: ConvSpec,
+}
+
+impl LinearCase {
+    fn new(seed: u64, rows: usize, cin: usize, cout: usize) -> Self {
+        let mut rng = Rng::new(seed);
+        LinearCase {
+            input: rng.normals(rows * cin, 1.0),
+            weight: rng.normals(cout * cin, (2.0 / cin as f64).sqrt()),
+            bias: rng.normals(cout, 0.1),
+            residual: rng.normals(rows * cout, 1.0),
+            spec: ConvSpec { in_channels: cin, out_channels: cout, kernel: 1, stride: 1, padding: 0 },
+        }
+    }
+
+    /// The layer packed for `isa`.
+    fn conv(&self, isa: Isa) -> PackedConv2d {
+        let options = PackOptions { isa: Some(isa), algorithm: None };
+        PackedConv2d::with_options(&self.weight, &self.bias, self.spec, options).expect("valid spec")
+    }
+}
+
 /// `forward_rows` (input rows made block by block by a callback) gives the same outputs, bit
 /// for bit, as `forward` on the materialised rows, on every instruction set, with a residual and
 /// ReLU, `C_in` above the 256-deep chunk and more rows than one block; every row is made once.
 /// A conv it cannot run, and a wrong output length, are errors.
 #[test]
 fn rows_made_on_the_fly_equal_the_materialised_rows() {
-    let mut rng = Rng::new(11);
     let (rows, cin, cout) = (1001, 300, 37);
-    let input = rng.normals(rows * cin, 1.0);
-    let weight = rng.normals(cout * cin, (2.0 / cin as f64).sqrt());
-    let bias = rng.normals(cout, 0.1);
-    let residual = rng.normals(rows * cout, 1.0);
-    let spec = ConvSpec { in_channels: cin, out_channels: cout, kernel: 1, stride: 1, padding: 0 };
+    let case = LinearCase::new(11, rows, cin, cout);
+    let (input, residual) = (&case.input, &case.residual);
     for isa in Isa::available() {
-        let options = PackOptions { isa: Some(isa), algorithm: None };
-        let conv = PackedConv2d::with_options(&weight, &bias, spec, options).expect("valid spec");
-        let epilogue = Epilogue { residual: Some(&residual), relu: true };
+        let conv = case.conv(isa);
+        let epilogue = Epilogue { residual: Some(residual), relu: true };
         let mut expected = vec![0.0; rows * cout];
-        conv.forward(&input, [1, rows, 1], &mut expected, epilogue).expect("sizes match");
+        conv.forward(input, [1, rows, 1], &mut expected, epilogue).expect("sizes match");
         let made = std::sync::atomic::AtomicUsize::new(0);
         let fill = |first: usize, buf: &mut [f32]| {
             made.fetch_add(buf.len() / cin, std::sync::atomic::Ordering::Relaxed);
@@ -385,18 +409,13 @@ fn a_chain_of_layers_equals_the_layers_one_after_the_other() {
 /// channel past the last one is an error.
 #[test]
 fn one_output_channel_is_that_channel_of_the_layer() {
-    let mut rng = Rng::new(29);
     let (rows, cin, cout) = (203, 300, 37);
-    let input = rng.normals(rows * cin, 1.0);
-    let weight = rng.normals(cout * cin, (2.0 / cin as f64).sqrt());
-    let bias = rng.normals(cout, 0.1);
-    let residual = rng.normals(rows * cout, 1.0);
-    let spec = ConvSpec { in_channels: cin, out_channels: cout, kernel: 1, stride: 1, padding: 0 };
+    let case = LinearCase::new(29, rows, cin, cout);
+    let (input, residual) = (&case.input, &case.residual);
     for isa in Isa::available() {
-        let options = PackOptions { isa: Some(isa), algorithm: None };
-        let conv = PackedConv2d::with_options(&weight, &bias, spec, options).expect("valid spec");
+        let conv = case.conv(isa);
         let mut all = vec![f32::NAN; rows * cout];
-        conv.forward(&input, [1, rows, 1], &mut all, Epilogue { residual: Some(&residual), relu: true })
+        conv.forward(input, [1, rows, 1], &mut all, Epilogue { residual: Some(residual), relu: true })
             .expect("sizes match");
         for o in [0, 17, cout - 1] {
             let one = conv.output_channel(o).expect("a channel of the layer");
@@ -404,7 +423,7 @@ fn one_output_channel_is_that_channel_of_the_layer() {
             let column_residual: Vec<f32> = residual.chunks_exact(cout).map(|r| r[o]).collect();
             let mut got = vec![f32::NAN; rows];
             let epilogue = Epilogue { residual: Some(&column_residual), relu: true };
-            one.forward(&input, [1, rows, 1], &mut got, epilogue).expect("sizes match");
+            one.forward(input, [1, rows, 1], &mut got, epilogue).expect("sizes match");
             let expected: Vec<f32> = all.chunks_exact(cout).map(|r| r[o]).collect();
             assert_eq!(got, expected, "{isa:?}, channel {o}");
         }
