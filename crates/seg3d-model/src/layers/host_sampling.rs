@@ -134,9 +134,7 @@ impl HostWindow {
     /// same order, so the same values. A product can call it per block of rows (a fused
     /// sampling + GEMM); the caller checks [`Self::covers`] once, for all the blocks.
     pub fn apply_rows(&self, taps: &Taps, first: usize, out: &mut [f32]) {
-        let (c, w) = (self.channels, self.width);
-        let [y0, _, x0, x1] = self.window;
-        let cols = x1 - x0;
+        let c = self.channels;
         for (j, row) in out.chunks_mut(c).enumerate() {
             row.fill(0.0);
             let o = first + j;
@@ -145,8 +143,7 @@ impl HostWindow {
                 if wv == 0.0 {
                     continue;
                 }
-                let i = taps.index[t];
-                let at = ((i / w - y0) * cols + (i % w - x0)) * c;
+                let at = self.offset(taps.index[t]);
                 for (a, &v) in row.iter_mut().zip(&self.table[at..at + c]) {
                     *a += wv * v;
                 }
@@ -180,20 +177,23 @@ impl HostWindow {
         Ok(HostWindow { table, channels, width: self.width, window: [y0, y0 + rows, x0, x0 + cols] })
     }
 
+    /// Where the values of flat map position `index` (`y * width + x`, inside the window) start
+    /// in the table.
+    fn offset(&self, index: usize) -> usize {
+        let [y0, _, x0, x1] = self.window;
+        ((index / self.width - y0) * (x1 - x0) + (index % self.width - x0)) * self.channels
+    }
+
     /// Channel `channel` of output `o` of `taps` (which the window must cover): the value
     /// [`Self::apply_rows`] writes there, by the same operations in the same order.
     pub fn apply_channel(&self, taps: &Taps, o: usize, channel: usize) -> f32 {
-        let (c, w) = (self.channels, self.width);
-        let [y0, _, x0, x1] = self.window;
-        let cols = x1 - x0;
         let mut a = 0f32;
         for t in taps.offsets[o]..taps.offsets[o + 1] {
             let wv = taps.weight[t];
             if wv == 0.0 {
                 continue;
             }
-            let i = taps.index[t];
-            a += wv * self.table[((i / w - y0) * cols + (i % w - x0)) * c + channel];
+            a += wv * self.table[self.offset(taps.index[t]) + channel];
         }
         a
     }

@@ -27,7 +27,7 @@ use burn::tensor::{Device, Int, Tensor};
 use super::point_features::{
     boxes_window, fine_features, get_uncertain_point_coords_on_grid, point_feature_rows, regular_grid,
 };
-use super::point_head::{PointLogits, StandardPointHead};
+use super::point_head::{PointLogits, StandardPointHead, own_class};
 use crate::backbone::FeatureMaps;
 use crate::config::{ModelConfig, PointRendConfig};
 use crate::error::{ModelError, Result};
@@ -284,7 +284,6 @@ impl PointRendMaskHead {
         let map = features.get(IN_FEATURE);
         let device = map.tensor.device();
         let d = boxes.len();
-        let k = self.coarse_head.classes;
         let c = map.tensor.dims()[1];
         let box_t = to_device(boxes.iter().flatten().copied().collect(), [d, 4], &device);
         let g = self.settings.coarse_pooler_resolution;
@@ -292,18 +291,13 @@ impl PointRendMaskHead {
         let coarse_features =
             point_feature_rows(map, boxes, &box_t, &grid, padded, &device).reshape([d, g, g, c]).permute([0, 3, 1, 2]);
         let coarse = self.coarse_head.forward(coarse_features.clone());
-        let label_rows: Vec<i64> = labels.iter().enumerate().map(|(i, &l)| (i * k + l) as i64).collect();
-        let label_rows = index_tensor(label_rows, &device);
-        let own_class = |t: Tensor<3>| -> Tensor<3> {
-            let [d, k, p] = t.dims();
-            t.reshape([d * k, p]).select(0, label_rows.clone()).reshape([d, 1, p])
-        };
         // The point head at box-normalised points (host values and their device copy).
         let projections = self.point_head.project_coarse(&coarse)?;
         let (init, steps) = subdivision_schedule(&self.settings);
         // On flex, with more points to come than cells under the boxes, the first fc's product
         // runs once on those cells and the points sample it (see `project_fine`).
-        let points = d * (init * init + steps * self.settings.subdivision_num_points);
+        let per_step = (1..=steps).map(|i| self.settings.subdivision_num_points.min((init << i) * (init << i)));
+        let points = d * (init * init + per_step.sum::<usize>());
         let projected = match map.host() {
             Some(window) => self.point_head.project_fine(window, boxes_window(map, boxes, padded), points)?,
             None => None,
@@ -314,7 +308,7 @@ impl PointRendMaskHead {
             let fine = fine_features(map, boxes, &box_t, coords_host, padded, &device);
             self.point_head.forward_features(fine, &projections, coords, coords_host, which, projected.as_ref())
         };
-        let own = |t: Tensor<3>| if trace { own_class(t) } else { t };
+        let own = |t: Tensor<3>| if trace { own_class(t, labels) } else { t };
         let mut steps_trace = Vec::new();
 
         // Step 0: the regular grid.

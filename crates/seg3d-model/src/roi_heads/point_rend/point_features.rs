@@ -78,6 +78,14 @@ fn point_features_device(map: &FeatureMap, boxes: &Tensor<2>, coords: Tensor<3>,
     sampled.reshape([c, d, p]).swap_dims(0, 1)
 }
 
+/// The map coordinate (in cells, `grid_sample`'s unnormalisation with `align_corners = false`)
+/// of image coordinate `v` along an axis of `cells` cells over `padded` pixels: the device
+/// path's f32 operations in its order (normalise to [0, 1], to [-1, 1], then to cells).
+fn map_coordinate(v: f32, cells: usize, padded: usize) -> f32 {
+    let g = v / padded as f32 * 2.0 - 1.0;
+    ((g + 1.0) * cells as f32 - 1.0) / 2.0
+}
+
 /// The bilinear taps on `map` of box-normalised `coords` (`D * P` x-y pairs) inside `boxes`
 /// (host values), on a padded image of `padded = [h, w]`: the same f32 operations as the device
 /// path and `grid_sample` (align_corners false, zero padding, each out-of-map tap zero).
@@ -88,11 +96,8 @@ fn point_taps(map: &FeatureMap, boxes: &[[f32; 4]], coords: &[f32], padded: [usi
     let mut taps = Taps::new();
     for (b, bx) in boxes.iter().enumerate() {
         for pt in coords[b * per_box * 2..(b + 1) * per_box * 2].chunks_exact(2) {
-            let ix = (pt[0] * (bx[2] - bx[0]) + bx[0]) / pw as f32;
-            let iy = (pt[1] * (bx[3] - bx[1]) + bx[1]) / ph as f32;
-            let (gx, gy) = (ix * 2.0 - 1.0, iy * 2.0 - 1.0);
-            let x = ((gx + 1.0) * w as f32 - 1.0) / 2.0;
-            let y = ((gy + 1.0) * h as f32 - 1.0) / 2.0;
+            let x = map_coordinate(pt[0] * (bx[2] - bx[0]) + bx[0], w, pw);
+            let y = map_coordinate(pt[1] * (bx[3] - bx[1]) + bx[1], h, ph);
             taps.push_bilinear(x, y, [w, h], 0);
             taps.close_output();
         }
@@ -106,10 +111,8 @@ fn point_taps(map: &FeatureMap, boxes: &[[f32; 4]], coords: &[f32], padded: [usi
 pub fn boxes_window(map: &FeatureMap, boxes: &[[f32; 4]], padded: [usize; 2]) -> [usize; 4] {
     let [_, _, h, w] = map.tensor.dims();
     let [ph, pw] = padded;
-    // Map coordinate of image coordinate `v` along an axis of `n` cells over `padded` pixels.
-    let cell = |v: f32, n: usize, padded: usize| ((v / padded as f32 * 2.0 - 1.0 + 1.0) * n as f32 - 1.0) / 2.0;
     let span = |lo: f32, hi: f32, n: usize, padded: usize| {
-        let (a, b) = (cell(lo, n, padded).floor() - 1.0, cell(hi, n, padded).floor() + 3.0);
+        let (a, b) = (map_coordinate(lo, n, padded).floor() - 1.0, map_coordinate(hi, n, padded).floor() + 3.0);
         (a.clamp(0.0, n as f32) as usize, b.clamp(0.0, n as f32) as usize)
     };
     let mut rect: Option<[usize; 4]> = None;

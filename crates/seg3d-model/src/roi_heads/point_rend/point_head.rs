@@ -299,11 +299,7 @@ impl StandardPointHead {
         let all = x.reshape([d, p, self.classes]).swap_dims(1, 2);
         match which {
             PointLogits::All => all,
-            PointLogits::Own(labels) => {
-                let k = self.classes;
-                let rows: Vec<i64> = labels.iter().enumerate().map(|(i, &l)| (i * k + l) as i64).collect();
-                all.reshape([d * k, p]).select(0, index_tensor(rows, &device)).reshape([d, 1, p])
-            }
+            PointLogits::Own(labels) => own_class(all, labels),
         }
     }
 
@@ -412,6 +408,14 @@ impl StandardPointHead {
             }
         }
     }
+}
+
+/// Of point logits `[D, K, P]`, each detection's class `labels[d]`: `[D, 1, P]`.
+pub(crate) fn own_class(logits: Tensor<3>, labels: &[usize]) -> Tensor<3> {
+    let [d, k, p] = logits.dims();
+    let rows: Vec<i64> = labels.iter().enumerate().map(|(i, &l)| (i * k + l) as i64).collect();
+    let rows = index_tensor(rows, &logits.device());
+    logits.reshape([d * k, p]).select(0, rows).reshape([d, 1, p])
 }
 
 /// The first fc's output rows from row `first` on, from the projected fine `map` (its feature
