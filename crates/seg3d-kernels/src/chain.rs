@@ -46,6 +46,27 @@ pub fn forward_chain(
     out_width: usize,
     finish: impl Fn(usize, &[f32], &mut [f32]) + Sync,
 ) -> Result<()> {
+    run_chain(layers, rows, &fill, out, out_width, &finish)
+}
+
+/// The block's finish of [`forward_chain`].
+type Finish<'a> = &'a (dyn Fn(usize, &[f32], &mut [f32]) + Sync);
+
+/// [`forward_chain`] with its callbacks behind references, so that this function (and the GEMM
+/// it runs) is compiled here, in this crate, whatever crate calls the chain. A generic function
+/// is compiled in the crate that instantiates it, with that crate's settings: seg3d's dev
+/// profile turns debug assertions off for this crate alone (`Cargo.toml`), and with them Rust's
+/// UB checks, which otherwise test the alignment of every raw-pointer read of the micro-kernel;
+/// instantiated in the model crate, the point head's GEMM ran with those checks.
+#[inline(never)]
+fn run_chain(
+    layers: &[ChainLayer<'_>],
+    rows: usize,
+    fill: RowSource<'_>,
+    out: &mut [f32],
+    out_width: usize,
+    finish: Finish<'_>,
+) -> Result<()> {
     let first = layers.first().ok_or(KernelError::Chain { layer: 0, reason: "a chain needs a layer".into() })?;
     let (machine, isa) = (first.conv.machine(), first.conv.isa());
     let mut matrices = Vec::with_capacity(layers.len());
