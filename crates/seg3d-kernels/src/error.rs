@@ -67,6 +67,12 @@ pub enum KernelError {
         /// What does not fit.
         reason: String,
     },
+    /// The taps of a [`crate::weighted_rows`] do not fit its table or output.
+    #[error("weighted rows: {reason}")]
+    Taps {
+        /// What does not fit.
+        reason: String,
+    },
     /// `SEG3D_CPU_ISA` names no instruction set.
     #[error("SEG3D_CPU_ISA={value:?} is not one of avx512, avx2, scalar (unset it to pick the best at run time)")]
     UnknownIsa {

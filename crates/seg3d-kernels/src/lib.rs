@@ -20,6 +20,9 @@
 //! lower with `SEG3D_CPU_ISA=avx2` (or `scalar`; see [`Isa::from_env`]). Blocks of output pixels
 //! or Winograd tiles run on rayon's threads.
 //!
+//! Besides the convs, [`weighted_rows`] sums a few weighted rows of a table per output, in
+//! vector registers: bilinear sampling of a channels-last map (RoIAlign, PointRend's points).
+//!
 //! ```
 //! use seg3d_kernels::{ConvSpec, Epilogue, PackedConv2d};
 //!
@@ -71,6 +74,7 @@ mod pixel_blocks;
 mod scratch;
 mod spec;
 mod threading;
+mod weighted_rows;
 mod winograd;
 
 pub use bound::{F32_UNIT_ROUNDOFF, gamma};
@@ -80,3 +84,4 @@ pub use conv2d::{PackOptions, PackedConv2d};
 pub use error::{KernelError, Result};
 pub use isa::{ISA_ENV_VAR, Isa};
 pub use spec::{Algorithm, ConvSpec, Epilogue};
+pub use weighted_rows::{Tap, weighted_rows};

@@ -3,10 +3,11 @@
 //! both sums of a few bilinear taps per output. The part of the map the taps reach is copied
 //! once, channel-last, so each tap is one contiguous multiply-add over the channels; the
 //! device alternative gathers `taps x channels` values first, several times the memory traffic
-//! (the GPU path keeps that gather, see `roi_align` and `point_rend`).
+//! (the GPU path keeps that gather, see `roi_align` and `point_rend`). The sums run in
+//! seg3d-kernels' [`weighted_rows`], in vector registers on the instruction set the convs use.
 
 use burn::tensor::{Device, Tensor};
-use seg3d_kernels::{Epilogue, KernelError, PackedConv2d};
+use seg3d_kernels::{Epilogue, Isa, KernelError, PackedConv2d, Tap, weighted_rows};
 
 use crate::transfer;
 
@@ -82,23 +83,28 @@ pub struct HostWindow {
     channels: usize,
     width: usize,
     window: [usize; 4],
+    /// The instruction set of the sums (`SEG3D_CPU_ISA`, as for the convs).
+    isa: Isa,
 }
 
 impl HostWindow {
     /// Copies `window` (`[y0, y1, x0, x1]`) of `feature`; `None` when the map cannot be read on
-    /// the host.
+    /// the host, or `SEG3D_CPU_ISA` names no instruction set of this CPU (then the callers take
+    /// the device path, as on the GPU; on flex the model's load has already refused that value).
     pub fn read(feature: &Tensor<4>, window: [usize; 4]) -> Option<Self> {
+        let isa = Isa::from_env().ok()?;
         let [_, c, _, w] = feature.dims();
         let [y0, y1, x0, x1] = window;
         let table = transfer::floats(feature.clone().slice([0..1, 0..c, y0..y1, x0..x1]).permute([0, 2, 3, 1])).ok()?;
-        Some(HostWindow { table, channels: c, width: w, window })
+        Some(HostWindow { table, channels: c, width: w, window, isa })
     }
 
     /// A whole `rows x width` map already on the host, channel-last: `table` holds
-    /// `rows * width` rows of `channels` values.
-    pub fn from_table(table: Vec<f32>, channels: usize, width: usize) -> Self {
+    /// `rows * width` rows of `channels` values. Fails where `SEG3D_CPU_ISA` names no
+    /// instruction set of this CPU.
+    pub fn from_table(table: Vec<f32>, channels: usize, width: usize) -> Result<Self, KernelError> {
         let rows = table.len() / (channels * width).max(1);
-        HostWindow { table, channels, width, window: [0, rows, 0, width] }
+        Ok(HostWindow { table, channels, width, window: [0, rows, 0, width], isa: Isa::from_env()? })
     }
 
     /// Values per position.
@@ -133,21 +139,35 @@ impl HostWindow {
     /// `out`, row-major, overwriting it: what [`Self::apply`] computes for those rows, in the
     /// same order, so the same values. A product can call it per block of rows (a fused
     /// sampling + GEMM); the caller checks [`Self::covers`] once, for all the blocks.
+    ///
+    /// Each output is `0 + w_1 v_1 + w_2 v_2 + ...` over its non-zero taps in order, a multiply
+    /// and an add per tap ([`weighted_rows`]), the arithmetic of [`Self::apply_channel`].
     pub fn apply_rows(&self, taps: &Taps, first: usize, out: &mut [f32]) {
         let c = self.channels;
-        for (j, row) in out.chunks_mut(c).enumerate() {
-            row.fill(0.0);
-            let o = first + j;
-            for t in taps.offsets[o]..taps.offsets[o + 1] {
-                let wv = taps.weight[t];
-                if wv == 0.0 {
-                    continue;
+        if c == 0 {
+            return;
+        }
+        // The taps of up to 64 outputs at a time, as table offsets.
+        const OUTPUTS: usize = 64;
+        let mut rows = Vec::new();
+        let mut bounds = Vec::with_capacity(OUTPUTS + 1);
+        for (b, block) in out.chunks_mut(OUTPUTS * c).enumerate() {
+            let start = first + b * OUTPUTS;
+            rows.clear();
+            bounds.clear();
+            bounds.push(0);
+            for o in start..start + block.len() / c {
+                for t in taps.offsets[o]..taps.offsets[o + 1] {
+                    let weight = taps.weight[t];
+                    if weight != 0.0 {
+                        rows.push(Tap { offset: self.offset(taps.index[t]), weight });
+                    }
                 }
-                let at = self.offset(taps.index[t]);
-                for (a, &v) in row.iter_mut().zip(&self.table[at..at + c]) {
-                    *a += wv * v;
-                }
+                bounds.push(rows.len());
             }
+            // The taps inside the window (the callers check `covers`) read inside the table.
+            weighted_rows(self.isa, &self.table, c, &rows, &bounds, block)
+                .unwrap_or_else(|e| panic!("host taps: {e} (taps outside their window: a bug in the wiring)"));
         }
     }
 
@@ -174,7 +194,7 @@ impl HostWindow {
         if rows * cols > 0 {
             conv.forward(&cells, [1, rows, cols], &mut table, Epilogue::bias())?;
         }
-        Ok(HostWindow { table, channels, width: self.width, window: [y0, y0 + rows, x0, x0 + cols] })
+        Ok(HostWindow { table, channels, width: self.width, window: [y0, y0 + rows, x0, x0 + cols], isa: self.isa })
     }
 
     /// Where the values of flat map position `index` (`y * width + x`, inside the window) start

@@ -215,7 +215,7 @@ impl StandardPointHead {
                         let y = c.forward(rows.clone());
                         let out = y.dims()[1];
                         Ok(if host {
-                            Projection::Host(HostWindow::from_table(floats(y)?, out, s))
+                            Projection::Host(HostWindow::from_table(floats(y)?, out, s)?)
                         } else {
                             Projection::Device(Box::new(y.reshape([d, s, s, out]).permute([0, 3, 1, 2])))
                         })
@@ -466,7 +466,7 @@ mod tests {
         let points = [[0.0, 0.0], [1.0, 1.0], [0.03, 0.97], [0.5, 0.5], [1.0 / 14.0, 3.0 / 14.0], [0.31, 0.77]];
         let coords: Vec<f32> = (0..d).flat_map(|_| points.iter().flatten().copied()).collect();
         let p = points.len();
-        let host = HostWindow::from_table(table.clone(), c, s).apply(&grid_taps(&coords, d, s));
+        let host = HostWindow::from_table(table.clone(), c, s).unwrap().apply(&grid_taps(&coords, d, s));
         let maps = to_device(table, [d, s, s, c], &device).permute([0, 3, 1, 2]);
         let sampled = floats(point_sample(maps, to_device(coords, [d, p, 1, 2], &device))).expect("reads back");
         for di in 0..d {
@@ -526,7 +526,7 @@ mod tests {
                 (0..d * p).flat_map(|i| [((i * 37) % 101) as f32 / 100.0, ((i * 53) % 97) as f32 / 96.0]).collect();
             let coords = to_device(coords_host.clone(), [d, p, 2], &device);
             // The fine map: `side x side` cells of `c` channels on the host, and the points' taps.
-            let window = HostWindow::from_table(vals(side * side * c, 17), c, side);
+            let window = HostWindow::from_table(vals(side * side * c, 17), c, side).unwrap();
             let mut taps = Taps::new();
             for pt in coords_host.chunks_exact(2) {
                 taps.push_bilinear(pt[0] * side as f32 - 0.5, pt[1] * side as f32 - 0.5, [side, side], 0);
@@ -574,7 +574,7 @@ mod tests {
         let layer = LinearLayer::from_weights(weight.clone(), bias.clone(), c, out, &device).expect("valid layer");
         let unbiased = PackedConv2d::new(&weight, &vec![0.0; out], layer.packed().expect("flex packs").spec())
             .expect("valid layer");
-        let map = HostWindow::from_table(vals(side * side * c, 5), c, side);
+        let map = HostWindow::from_table(vals(side * side * c, 5), c, side).unwrap();
         // Points in the middle of the map, so their taps reach a window of it only.
         let mut taps = Taps::new();
         for i in 0..rows {
