@@ -29,11 +29,11 @@ predictions.json) on its eight scenes. Writes boundary_expected.json there with
   image border, the whole image, diagonals whose 0.02 is a half: Python rounds 2.5 to 2).
 
 Usage (from the repository root; pycocotools 2.0.11 and opencv-python-headless 5.1.0.95 in
-/root/venvs/seg3d-ref: `/root/venvs/seg3d-ref/bin/pip install pycocotools==2.0.11
+$SEG3D_REF_VENV: `$SEG3D_REF_VENV/bin/pip install pycocotools==2.0.11
 opencv-python-headless==5.1.0.95`):
     cargo build --workspace --all-targets
     ./target/debug/seg3d synth --out /tmp/eval_scenes --seed 7 --count 8 --size 320x240 --distance 0.5 1.5
-    /root/venvs/seg3d-ref/bin/python tests/reference/boundary_iou_reference.py /tmp/eval_scenes \
+    $SEG3D_REF_VENV/bin/python tests/reference/boundary_iou_reference.py /tmp/eval_scenes \
         crates/seg3d-eval/tests/fixtures
 """
 import contextlib

@@ -3,7 +3,7 @@
 
 Run from the repository root with the reference venv (see tests/reference/README.md):
 
-    /root/venvs/seg3d-ref/bin/python tests/reference/convert_reference.py
+    $SEG3D_REF_VENV/bin/python tests/reference/convert_reference.py
 
 It reads the committed fixture weights (``tests/fixtures/{tv_r18n,tv_r18n_f16,d2_prn,d2_mrcnn}.safetensors``,
 written by torchvision_reference.py and d2_reference.py) and writes ``tests/fixtures/convert/``:

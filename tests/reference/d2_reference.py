@@ -3,7 +3,7 @@
 
 Run from the repository root with the reference venv (see tests/reference/README.md):
 
-    /root/venvs/seg3d-ref/bin/python tests/reference/d2_reference.py
+    $SEG3D_REF_VENV/bin/python tests/reference/d2_reference.py
 
 detectron2 itself is not installable here, so ``tests/reference/detectron2_ref/`` is a
 re-implementation of detectron2's inference path (module structure, attribute names and

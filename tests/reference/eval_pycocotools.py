@@ -12,10 +12,10 @@ some detected twice, and a few false positives per scene; scores are rounded to 
 ties across images occur (COCOeval breaks them by image order). Boxes are the predicted masks'
 tight boxes jittered by up to 1.5 px.
 
-Usage (from the repository root, pycocotools 2.0.11 in /root/venvs/seg3d-ref):
+Usage (from the repository root, pycocotools 2.0.11 in $SEG3D_REF_VENV):
     cargo build --workspace --all-targets
     ./target/debug/seg3d synth --out /tmp/eval_scenes --seed 7 --count 8 --size 320x240 --distance 0.5 1.5
-    /root/venvs/seg3d-ref/bin/python tests/reference/eval_pycocotools.py /tmp/eval_scenes \
+    $SEG3D_REF_VENV/bin/python tests/reference/eval_pycocotools.py /tmp/eval_scenes \
         crates/seg3d-eval/tests/fixtures
 Writes predictions.json (COCO results, uncompressed RLE) and pycocotools_expected.json there.
 """

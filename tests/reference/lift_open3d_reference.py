@@ -14,11 +14,11 @@ CI never runs this; it commits what the Rust tests compare against:
   tests/fixtures/lift_depth/*
       Small float depth files written by numpy and Pillow for the readers.
 
-Setup (outside the repo):
-  python3 -m venv /root/venvs/seg3d-lift-ref
-  /root/venvs/seg3d-lift-ref/bin/pip install "open3d==0.20.*" numpy pillow
+Setup ($SEG3D_LIFT_REF_VENV: a venv of your choice, outside the repo):
+  python3 -m venv $SEG3D_LIFT_REF_VENV
+  $SEG3D_LIFT_REF_VENV/bin/pip install "open3d==0.20.*" numpy pillow
 Run from the repository root:
-  /root/venvs/seg3d-lift-ref/bin/python tests/reference/lift_open3d_reference.py
+  $SEG3D_LIFT_REF_VENV/bin/python tests/reference/lift_open3d_reference.py
 """
 
 import json

@@ -3,7 +3,7 @@
 
 Run from the repository root with the reference venv (see tests/reference/README.md):
 
-    /root/venvs/seg3d-ref/bin/python tests/reference/torchvision_reference.py
+    $SEG3D_REF_VENV/bin/python tests/reference/torchvision_reference.py
 
 It builds two small, seeded torchvision ``MaskRCNN`` models (``r50n``: narrowed
 ResNet-50-FPN, ``r18n``: narrowed ResNet-18-FPN) out of torchvision's own modules
