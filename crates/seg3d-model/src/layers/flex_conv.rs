@@ -1,6 +1,7 @@
 //! [`FusedConvBackend::packed_conv2d`] on flex: seg3d-kernels' channels-last kernels on the
 //! weights packed at load, with the bias, residual and ReLU fused into the store of each output
 //! tile. (Flex's [`FusedConvBackend::fused_conv2d`], on weight tensors, is the trait's: Burn's.)
+//! [`FusedConvBackend::packed_conv_transpose2d`] likewise, for the mask head's transposed conv.
 //!
 //! Burn's tensors stay NCHW to every other op; only their memory changes. The output is written
 //! NHWC and handed back as the permuted view `[n, h, w, c] -> [n, c, h, w]` of that buffer, so
@@ -10,7 +11,7 @@
 use burn::backend::flex::{Flex, FlexTensor, Layout};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Bytes, DType, Shape};
-use seg3d_kernels::{Epilogue, PackedConv2d};
+use seg3d_kernels::{Epilogue, PackedConv2d, PackedConvTranspose2d};
 
 use super::fused_conv::FusedConvBackend;
 
@@ -32,12 +33,23 @@ fn values<'a>(what: &str, x: &'a FlexTensor) -> Result<&'a [f32], String> {
     x.as_slice::<f32>().ok_or_else(|| format!("{what} is {:?}, not dense f32", x.dtype()))
 }
 
+/// That `t` holds f32, which is all the kernels take.
+fn check_f32(what: &str, t: &FlexTensor) -> Result<(), String> {
+    if t.dtype() == DType::F32 { Ok(()) } else { Err(format!("{what} is {:?}; the kernels take f32", t.dtype())) }
+}
+
+/// The NHWC buffer `out` of shape `nhwc` as the logically NCHW tensor Burn's ops see: a
+/// permuted view, its memory channels-last.
+fn nchw_view_of_nhwc(out: Vec<f32>, nhwc: [usize; 4]) -> FlexTensor {
+    let layout = Layout::contiguous(Shape::from(nhwc.to_vec()));
+    FlexTensor::new(Bytes::from_elems(out), layout, DType::F32).permute(&[0, 3, 1, 2])
+}
+
 /// Runs `packed` on `x` with the epilogue, or says why the input does not fit the layer.
 fn run(packed: &PackedConv2d, x: &FlexTensor, residual: Option<&FlexTensor>, relu: bool) -> Result<FlexTensor, String> {
-    for (what, t) in std::iter::once(("input", x)).chain(residual.map(|r| ("residual", r))) {
-        if t.dtype() != DType::F32 {
-            return Err(format!("{what} is {:?}; the kernels take f32", t.dtype()));
-        }
+    check_f32("input", x)?;
+    if let Some(r) = residual {
+        check_f32("residual", r)?;
     }
     let [n, c, h, w] = dims4("input", x)?;
     let spec = packed.spec();
@@ -58,8 +70,24 @@ fn run(packed: &PackedConv2d, x: &FlexTensor, residual: Option<&FlexTensor>, rel
     let residual = residual.as_ref().map(|r| values("residual", r)).transpose()?;
     let epilogue = Epilogue { residual, relu };
     packed.forward(values("input", &input)?, [n, h, w], &mut out, epilogue).map_err(|e| e.to_string())?;
-    let layout = Layout::contiguous(Shape::from(vec![n, ho, wo, cout]));
-    Ok(FlexTensor::new(Bytes::from_elems(out), layout, DType::F32).permute(&[0, 3, 1, 2]))
+    Ok(nchw_view_of_nhwc(out, [n, ho, wo, cout]))
+}
+
+/// Runs the transposed conv `packed` on `x`, then ReLU if `relu`, or says why the input does
+/// not fit the layer.
+fn run_transpose(packed: &PackedConvTranspose2d, x: &FlexTensor, relu: bool) -> Result<FlexTensor, String> {
+    check_f32("input", x)?;
+    let [n, c, h, w] = dims4("input", x)?;
+    let spec = packed.spec();
+    if c != spec.in_channels {
+        return Err(format!("input has {c} channels"));
+    }
+    let [ho, wo] = packed.output_hw([h, w]);
+    let input = channels_last(x);
+    let mut out = vec![0.0f32; n * ho * wo * spec.out_channels];
+    let epilogue = Epilogue { residual: None, relu };
+    packed.forward(values("input", &input)?, [n, h, w], &mut out, epilogue).map_err(|e| e.to_string())?;
+    Ok(nchw_view_of_nhwc(out, [n, ho, wo, spec.out_channels]))
 }
 
 /// The model's layers are wired so that each conv gets f32 NCHW input of its channel count and
@@ -81,6 +109,12 @@ impl FusedConvBackend for Flex {
         relu: bool,
     ) -> FloatTensor<Self> {
         run_or_panic(packed, &x, Some(&residual), relu)
+    }
+
+    fn packed_conv_transpose2d(x: FloatTensor<Self>, packed: &PackedConvTranspose2d, relu: bool) -> FloatTensor<Self> {
+        run_transpose(packed, &x, relu).unwrap_or_else(|why| {
+            panic!("transposed conv {:?} on flex: {why} (a bug in the model's wiring)", packed.spec())
+        })
     }
 }
 

@@ -9,6 +9,11 @@
 //! - [`FusedConvBackend::packed_conv2d`] takes only the weights packed once at load for
 //!   seg3d-kernels ([`PackedConv2d`], see `flex_conv.rs`): flex's path. A layer loaded on flex
 //!   keeps no other copy of its weights, so the packed weights are the only ones in memory.
+//!
+//! [`FusedConvBackend::packed_conv_transpose2d`] is the same for the mask head's transposed conv
+//! (kernel = stride, no padding; [`PackedConvTranspose2d`]): flex runs it on seg3d-kernels,
+//! the other backends never get packed weights and run Burn's `conv_transpose2d`
+//! ([`crate::layers::conv_transpose`]).
 
 // ndarray is deprecated upstream but still one of our backends; the generated dispatch names it.
 #![allow(deprecated)]
@@ -17,7 +22,7 @@ use burn::backend::ops::ConvOptions;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Backend, Dispatch, backend_extension};
 use burn::tensor::Tensor;
-use seg3d_kernels::PackedConv2d;
+use seg3d_kernels::{PackedConv2d, PackedConvTranspose2d};
 
 /// `conv2d(x, weight, bias)`, then `+ residual`, then ReLU, on Burn's primitives.
 fn burn_conv<B: Backend>(
@@ -73,7 +78,7 @@ pub trait FusedConvBackend: Backend {
     /// backend is ever handed packed weights.
     fn packed_conv2d(x: FloatTensor<Self>, packed: &PackedConv2d, relu: bool) -> FloatTensor<Self> {
         let _ = (x, relu);
-        not_flex(packed)
+        not_flex(&packed.spec())
     }
 
     /// [`FusedConvBackend::packed_conv2d`] with `+ residual` before the ReLU.
@@ -84,13 +89,20 @@ pub trait FusedConvBackend: Backend {
         relu: bool,
     ) -> FloatTensor<Self> {
         let _ = (x, residual, relu);
-        not_flex(packed)
+        not_flex(&packed.spec())
+    }
+
+    /// The transposed conv on its weights packed for seg3d-kernels, `y = deconv(x) + bias`,
+    /// then ReLU if `relu`; as for [`FusedConvBackend::packed_conv2d`], only flex gets here.
+    fn packed_conv_transpose2d(x: FloatTensor<Self>, packed: &PackedConvTranspose2d, relu: bool) -> FloatTensor<Self> {
+        let _ = (x, relu);
+        not_flex(&packed.spec())
     }
 }
 
 /// The packed ops' body on the backends that never get packed weights.
-fn not_flex(packed: &PackedConv2d) -> ! {
-    unreachable!("weights packed for the CPU kernels reached a backend other than flex ({:?})", packed.spec())
+fn not_flex(spec: &dyn std::fmt::Debug) -> ! {
+    unreachable!("weights packed for the CPU kernels reached a backend other than flex ({spec:?})")
 }
 
 impl FusedConvBackend for burn::backend::NdArray {}
@@ -122,4 +134,9 @@ pub(crate) fn packed_conv2d(x: Tensor<4>, residual: Option<Tensor<4>>, packed: &
         Some(r) => <Dispatch as FusedConvBackend>::packed_conv2d_residual(x, r.into_dispatch(), packed, relu),
         None => <Dispatch as FusedConvBackend>::packed_conv2d(x, packed, relu),
     })
+}
+
+/// [`FusedConvBackend::packed_conv_transpose2d`] on high-level tensors (flex tensors only).
+pub(crate) fn packed_conv_transpose2d(x: Tensor<4>, packed: &PackedConvTranspose2d, relu: bool) -> Tensor<4> {
+    Tensor::from_dispatch(<Dispatch as FusedConvBackend>::packed_conv_transpose2d(x.into_dispatch(), packed, relu))
 }

@@ -1,10 +1,11 @@
-//! Building blocks (detectron2's `layers/`, torchvision's `ops/`): convolution and linear
-//! layers loaded from a weights file, the fused conv op (a backend extension; flex runs it on
+//! Building blocks (detectron2's `layers/`, torchvision's `ops/`): convolution, transposed
+//! convolution and linear layers loaded from a weights file, the fused conv ops (a backend extension; flex runs it on
 //! seg3d-kernels), the frozen batch norm folded into them, NMS, RoIAlign,
 //! the host sampling kernels, host top-k, 2x bilinear upsampling, mask pasting and Pillow's
 //! resize.
 
 pub mod conv;
+pub mod conv_transpose;
 mod flex_conv;
 pub mod frozen_batch_norm;
 pub mod fused_conv;

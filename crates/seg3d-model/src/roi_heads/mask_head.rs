@@ -5,10 +5,8 @@
 //! `mask_head.{i}.0`, `mask_predictor.conv5_mask`, `mask_predictor.mask_fcn_logits`;
 //! detectron2 `mask_head.mask_fcn{i+1}`, `mask_head.deconv`, `mask_head.predictor`.
 
-use burn::module::{Module, Param};
-use burn::tensor::activation::{relu, sigmoid};
-use burn::tensor::module::conv_transpose2d;
-use burn::tensor::ops::ConvTransposeOptions;
+use burn::module::Module;
+use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
 
 use super::poolers::RoiPooler;
@@ -16,7 +14,8 @@ use crate::backbone::FeatureMaps;
 use crate::config::{Flavour, ModelConfig};
 use crate::error::Result;
 use crate::layers::conv::{Conv2dLayer, ConvSpec};
-use crate::transfer::{index_tensor, to_device};
+use crate::layers::conv_transpose::{ConvTranspose2dLayer, ConvTransposeSpec};
+use crate::transfer::index_tensor;
 use crate::weights::WeightScope;
 
 /// Pooler, convs, deconv, predictor.
@@ -25,8 +24,7 @@ pub struct StandardMaskHead {
     #[module(skip)]
     pooler: RoiPooler,
     convs: Vec<Conv2dLayer>,
-    deconv_weight: Param<Tensor<4>>,
-    deconv_bias: Param<Tensor<1>>,
+    deconv: ConvTranspose2dLayer,
     predictor: Conv2dLayer,
 }
 
@@ -58,14 +56,16 @@ impl StandardMaskHead {
             Flavour::Detectron2 => (w.pp("mask_head.deconv"), w.pp("mask_head.predictor")),
         };
         let dim = *mh.conv_dims.last().expect("validated: conv_dims is not empty");
-        let weight = deconv.host("weight", &[in_ch, dim, 2, 2])?;
-        let bias = deconv.host("bias", &[dim])?;
+        let deconv = ConvTranspose2dLayer::load(
+            &deconv,
+            ConvTransposeSpec { in_channels: in_ch, out_channels: dim, kernel: 2 },
+            device,
+        )?;
         let predictor = Conv2dLayer::load(&predictor, ConvSpec::same(dim, mask_classes(config), 1, 1), device)?;
         Ok(StandardMaskHead {
             pooler: RoiPooler::new(config.flavour, mh.pooler_resolution, mh.sampling_ratio, mh.aligned),
             convs,
-            deconv_weight: Param::from_tensor(to_device(weight, [in_ch, dim, 2, 2], device)),
-            deconv_bias: Param::from_tensor(to_device(bias, [dim], device)),
+            deconv,
             predictor,
         })
     }
@@ -86,13 +86,7 @@ impl StandardMaskHead {
         for conv in &self.convs {
             x = conv.forward_relu(x);
         }
-        let x = relu(conv_transpose2d(
-            x,
-            self.deconv_weight.val(),
-            Some(self.deconv_bias.val()),
-            ConvTransposeOptions::new([2, 2], [0, 0], [0, 0], [1, 1], 1),
-        ));
-        self.predictor.forward(x)
+        self.predictor.forward(self.deconv.forward_relu(x))
     }
 
     /// Logits of each detection's own class channel, `[N, 1, 2P, 2P]`.
