@@ -59,7 +59,7 @@ impl Conv2dLayer {
 
     /// The layer on `device`: on flex its weights packed for seg3d-kernels (an unusable
     /// `SEG3D_CPU_ISA` is reported here, at load), elsewhere as Burn tensors.
-    fn from_host(weight: Vec<f32>, bias: Vec<f32>, spec: ConvSpec, device: &Device) -> Result<Self> {
+    pub(crate) fn from_host(weight: Vec<f32>, bias: Vec<f32>, spec: ConvSpec, device: &Device) -> Result<Self> {
         let options = ConvOptions::new([spec.stride; 2], [spec.padding; 2], [1, 1], 1);
         if *device == Device::flex() {
             let packed = Arc::new(PackedConv2d::new(&weight, &bias, spec)?);
