@@ -24,6 +24,7 @@ Run from the repository root, on an idle machine:
     $SEG3D_REF_VENV/bin/python benches/compare_peers.py --quick        # smoke test: 1 run, N=10
     ... --sides torch,ort --detections 100 --runs 7 --backends flex,ndarray --json out.json
     ... --alternate 5          # seg3d's PointRend / Mask R-CNN, the two in turn, 5 rounds per N
+    ... --alternate-ort 5      # Mask R-CNN: ONNX Runtime and seg3d flex in turn, 5 rounds per N
 
 Inputs: the TUM desk frame (640x480, resized by both models to 800x1067) from
 $SEG3D_SAMPLE_DATA or data/rgbd of the repository (tum_desk/color.png); the script stops with an
@@ -285,10 +286,20 @@ def main() -> int:
     ap.add_argument("--alternate", type=int, metavar="K",
                     help="seg3d only: K rounds of one Mask R-CNN and one PointRend process in turn per N "
                          "(each --warmup warm-ups + 1 run), for their ratio in the same windows of the machine's speed")
+    ap.add_argument("--alternate-ort", type=int, metavar="K",
+                    help="Mask R-CNN only: K rounds of one ONNX Runtime and one seg3d process in turn per N "
+                         "(each --warmup warm-ups + 1 run), for seg3d / ORT in the same windows of the machine's speed")
     args = ap.parse_args()
+    if args.alternate and args.alternate_ort:
+        die("--alternate and --alternate-ort each take the whole run: give one of them")
+    if args.alternate_ort:
+        sides, models = ["ort", "seg3d"], ["maskrcnn"]
+        args.sides, args.models = ",".join(sides), "maskrcnn"
     if args.quick:
         args.runs, args.warmup, args.detections = 1, 0, "10"
     sides = [s for s in args.sides.split(",") if s]
+    if args.alternate_ort and set(sides) != {"ort", "seg3d"}:
+        die("--alternate-ort runs the ort and seg3d sides only; leave --sides out")
     if set(sides) - set(SIDES):
         die(f"unknown side(s) {set(sides) - set(SIDES)}; use {','.join(SIDES)}")
     models = args.models.split(",")
@@ -325,6 +336,8 @@ def main() -> int:
 
     if args.alternate:
         return alternate(args, images, ns, backends)
+    if args.alternate_ort:
+        return alternate_ort(args, images, ns)
 
     # 2. the runs
     report = {"args": {k: str(v) for k, v in vars(args).items()}, "cases": []}
@@ -426,6 +439,51 @@ def alternate(args, images: list, ns: list, backends: list) -> int:
                              f"({heads['pointrend']:.0f}) | {' '.join(f'{x:.2f}' for x in ratios)} | "
                              f"**{statistics.median(ratios):.2f}x** | {rss['maskrcnn']} / {rss['pointrend']} |")
                 report["alternate"].append({"backend": b, "image": str(image), "n": n, "runs": runs, "ratios": ratios})
+    print("\n".join(lines), flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=1))
+        say(f"wrote {args.json}")
+    return 1 if failed else 0
+
+
+def alternate_ort(args, images: list, ns: list) -> int:
+    """ONNX Runtime and seg3d flex on Mask R-CNN in turn, one process each per round, so that both
+    see the same windows of the machine's speed: prints per N the medians, each round's
+    seg3d / ORT ratio and their median. Both sides' detections are checked against the
+    reference's cached run (torch eager, from the preparation) before a round counts."""
+    args.runs = 1
+    info = json.loads((args.cache / f"{TV_NAME}.json").read_text())
+    report = {"args": {k: str(v) for k, v in vars(args).items()}, "alternate_ort": []}
+    lines = [f"## seg3d flex / ONNX Runtime on Mask R-CNN, alternating ({time.strftime('%Y-%m-%d')}, --threads "
+             f"{args.threads}, {args.alternate_ort} rounds of {args.warmup} warm-up + 1 run each; times in ms)", "",
+             "| N | ONNX Runtime | seg3d flex | seg3d / ORT per round | median ratio | peak RSS MB, ORT / seg3d |",
+             "|---|---|---|---|---|---|"]
+    failed = 0
+    for image in images:
+        cached = info.get("images", {}).get(image_key(image, info), {}).get("detections")
+        if cached is None:
+            die(f"no reference detections for {image.name} in the cache (preparation incomplete?)")
+        for n in ns:
+            runs = {"ort": [], "seg3d": []}
+            for _ in range(args.alternate_ort):
+                for side in ("ort", "seg3d"):
+                    r = python_side(args, "ort", image, n) if side == "ort" else \
+                        seg3d_side(args, TV_NAME, "flex", image, n, thresh_for(info, image, n))
+                    if "error" in r or not compare(cached[:n], r["detections"])["ok"]:
+                        say(f"{side} N={n}: {r.get('error') or 'detections differ from the reference'}")
+                        failed += 1
+                        continue
+                    runs[side].append(r)
+            pairs = list(zip(runs["ort"], runs["seg3d"]))
+            if not pairs:
+                continue
+            e2e = lambda r: statistics.median(r["end_to_end_ms"])
+            ratios = [e2e(s) / e2e(o) for o, s in pairs]
+            med = {k: statistics.median(e2e(r) for r in v) for k, v in runs.items()}
+            rss = {k: max(r["peak_rss_kb"] for r in v) // 1024 for k, v in runs.items()}
+            lines.append(f"| {n} | {med['ort']:.0f} | {med['seg3d']:.0f} | {' '.join(f'{x:.2f}' for x in ratios)} | "
+                         f"**{statistics.median(ratios):.2f}x** | {rss['ort']} / {rss['seg3d']} |")
+            report["alternate_ort"].append({"image": str(image), "n": n, "runs": runs, "ratios": ratios})
     print("\n".join(lines), flush=True)
     if args.json:
         args.json.write_text(json.dumps(report, indent=1))
