@@ -27,6 +27,8 @@ mod mask_rcnn;
 mod preprocess;
 mod proposal_generator;
 mod roi_heads;
+#[cfg(test)]
+mod test_values;
 mod transfer;
 mod weights;
 

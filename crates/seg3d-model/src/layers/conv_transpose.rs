@@ -87,18 +87,8 @@ mod tests {
     use seg3d_kernels::{ConvTransposeSpec, PackedConvTranspose2d};
 
     use super::ConvTranspose2dLayer;
+    use crate::test_values::values;
     use crate::transfer::{floats, to_device};
-
-    /// Deterministic values in [-1, 1) (a 32-bit LCG).
-    fn values(len: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-        (0..len)
-            .map(|_| {
-                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                (s >> 8) as f32 / (1u32 << 23) as f32 - 1.0
-            })
-            .collect()
-    }
 
     /// NCHW values `x` of shape `[n, c, h, w]` in NHWC order.
     fn nhwc(x: &[f32], [_, c, h, w]: [usize; 4]) -> Vec<f32> {

@@ -128,18 +128,8 @@ mod tests {
     use seg3d_kernels::{Algorithm, ConvSpec, PackOptions, PackedConv2d};
 
     use crate::layers::fused_conv::{fused_conv2d, packed_conv2d};
+    use crate::test_values::values;
     use crate::transfer::{floats, to_device};
-
-    /// Deterministic values in [-1, 1) (a 32-bit LCG).
-    fn values(len: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-        (0..len)
-            .map(|_| {
-                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                (s >> 8) as f32 / (1u32 << 23) as f32 - 1.0
-            })
-            .collect()
-    }
 
     /// The conv in f64, NCHW, then `+ residual`, then ReLU: the exact result of the f32 inputs.
     fn reference(

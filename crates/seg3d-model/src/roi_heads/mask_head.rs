@@ -138,18 +138,8 @@ mod tests {
     use crate::layers::conv::{Conv2dLayer, ConvSpec};
     use crate::layers::conv_transpose::{ConvTranspose2dLayer, ConvTransposeSpec};
     use crate::roi_heads::poolers::RoiPooler;
+    use crate::test_values::values;
     use crate::transfer::{floats, to_device};
-
-    /// Deterministic values in [-0.5, 0.5) (a 32-bit LCG).
-    fn values(len: usize, seed: u32) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
-        (0..len)
-            .map(|_| {
-                s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                (s >> 8) as f32 / (1u32 << 24) as f32 - 0.5
-            })
-            .collect()
-    }
 
     /// A head of two 3x3 convs, the 2x2 deconv and a 1x1 predictor, with seeded weights.
     fn head(c: usize, classes: usize, device: &Device) -> StandardMaskHead {
