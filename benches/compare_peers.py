@@ -398,6 +398,38 @@ def main() -> int:
     return 1 if failed else 0
 
 
+def in_turn(rounds: int, sides: list, n: int) -> tuple[dict, int]:
+    """Runs each side (name, run, cached reference detections) in turn, `rounds` times. A round
+    in which a side fails or finds other detections than its reference's first n is said and
+    dropped whole, so the rounds kept pair up. Returns {name: [record per kept round]} and the
+    number of failures."""
+    runs = {name: [] for name, _, _ in sides}
+    failed = 0
+    for _ in range(rounds):
+        got = {}
+        for name, run, cached in sides:
+            r = run()
+            if "error" in r or cached is None or not compare(cached[:n], r["detections"])["ok"]:
+                say(f"{name} N={n}: {r.get('error') or 'detections differ from the reference'}; round dropped")
+                failed += 1
+                break
+            got[name] = r
+        else:
+            for name, r in got.items():
+                runs[name].append(r)
+    return runs, failed
+
+
+def in_turn_summary(runs: dict, first: str, second: str) -> tuple[list, dict, dict]:
+    """Per kept round second / first (end to end), and per side the median time and the peak RSS
+    in MB."""
+    e2e = lambda r: statistics.median(r["end_to_end_ms"])
+    ratios = [e2e(b) / e2e(a) for a, b in zip(runs[first], runs[second])]
+    med = {k: statistics.median(e2e(r) for r in v) for k, v in runs.items()}
+    rss = {k: max(r["peak_rss_kb"] for r in v) // 1024 for k, v in runs.items()}
+    return ratios, med, rss
+
+
 def alternate(args, images: list, ns: list, backends: list) -> int:
     """seg3d's two models in turn, one process each per round, so that both see the same windows
     of the machine's speed (which drifts by 1.3x within minutes on shared machines): prints per
@@ -414,27 +446,19 @@ def alternate(args, images: list, ns: list, backends: list) -> int:
     for image in images:
         for n in ns:
             for b in backends:
-                runs = {"maskrcnn": [], "pointrend": []}
-                for _ in range(args.alternate):
-                    for model, name in (("maskrcnn", TV_NAME), ("pointrend", PRN_NAME)):
-                        info = infos[model]
-                        r = seg3d_side(args, name, b, image, n, thresh_for(info, image, n))
-                        cached = info.get("images", {}).get(image_key(image, info), {}).get("detections")
-                        ok = "error" not in r and cached is not None and compare(cached[:n], r["detections"])["ok"]
-                        if not ok:
-                            say(f"{model} N={n}: {r.get('error') or 'detections differ from the reference'}")
-                            failed += 1
-                            continue
-                        runs[model].append(r)
-                pairs = list(zip(runs["maskrcnn"], runs["pointrend"]))
-                if not pairs:
+                sides = []
+                for model, name in (("maskrcnn", TV_NAME), ("pointrend", PRN_NAME)):
+                    info = infos[model]
+                    cached = info.get("images", {}).get(image_key(image, info), {}).get("detections")
+                    run = lambda name=name, info=info: seg3d_side(args, name, b, image, n, thresh_for(info, image, n))
+                    sides.append((model, run, cached))
+                runs, fails = in_turn(args.alternate, sides, n)
+                failed += fails
+                if not runs["maskrcnn"]:
                     continue
-                e2e = lambda r: r["end_to_end_ms"][0]
+                ratios, med, rss = in_turn_summary(runs, "maskrcnn", "pointrend")
                 head = lambda r: r["stages_ms"]["mask_head"][0]
-                ratios = [e2e(p) / e2e(m) for m, p in pairs]
-                med = {k: statistics.median(e2e(r) for r in v) for k, v in runs.items()}
                 heads = {k: statistics.median(head(r) for r in v) for k, v in runs.items()}
-                rss = {k: max(r["peak_rss_kb"] for r in v) // 1024 for k, v in runs.items()}
                 lines.append(f"| {b} | {n} | {med['maskrcnn']:.0f} ({heads['maskrcnn']:.0f}) | {med['pointrend']:.0f} "
                              f"({heads['pointrend']:.0f}) | {' '.join(f'{x:.2f}' for x in ratios)} | "
                              f"**{statistics.median(ratios):.2f}x** | {rss['maskrcnn']} / {rss['pointrend']} |")
@@ -464,23 +488,13 @@ def alternate_ort(args, images: list, ns: list) -> int:
         if cached is None:
             die(f"no reference detections for {image.name} in the cache (preparation incomplete?)")
         for n in ns:
-            runs = {"ort": [], "seg3d": []}
-            for _ in range(args.alternate_ort):
-                for side in ("ort", "seg3d"):
-                    r = python_side(args, "ort", image, n) if side == "ort" else \
-                        seg3d_side(args, TV_NAME, "flex", image, n, thresh_for(info, image, n))
-                    if "error" in r or not compare(cached[:n], r["detections"])["ok"]:
-                        say(f"{side} N={n}: {r.get('error') or 'detections differ from the reference'}")
-                        failed += 1
-                        continue
-                    runs[side].append(r)
-            pairs = list(zip(runs["ort"], runs["seg3d"]))
-            if not pairs:
+            sides = [("ort", lambda: python_side(args, "ort", image, n), cached),
+                     ("seg3d", lambda: seg3d_side(args, TV_NAME, "flex", image, n, thresh_for(info, image, n)), cached)]
+            runs, fails = in_turn(args.alternate_ort, sides, n)
+            failed += fails
+            if not runs["ort"]:
                 continue
-            e2e = lambda r: statistics.median(r["end_to_end_ms"])
-            ratios = [e2e(s) / e2e(o) for o, s in pairs]
-            med = {k: statistics.median(e2e(r) for r in v) for k, v in runs.items()}
-            rss = {k: max(r["peak_rss_kb"] for r in v) // 1024 for k, v in runs.items()}
+            ratios, med, rss = in_turn_summary(runs, "ort", "seg3d")
             lines.append(f"| {n} | {med['ort']:.0f} | {med['seg3d']:.0f} | {' '.join(f'{x:.2f}' for x in ratios)} | "
                          f"**{statistics.median(ratios):.2f}x** | {rss['ort']} / {rss['seg3d']} |")
             report["alternate_ort"].append({"image": str(image), "n": n, "runs": runs, "ratios": ratios})
