@@ -191,8 +191,12 @@ mod tests {
                 sampling_ratio: 2,
                 aligned: flavour == Flavour::Detectron2,
             };
+            // `forward` takes the host path on flex (it would fall back to the levels silently).
+            let direct = pooler.forward_host(&levels, &boxes, &assignment, &params).expect("flex pools on the host");
             let by_level = RoiPooler::forward_levels(&levels, &boxes, &assignment, &params);
             assert_eq!(host.dims(), [boxes.len(), c, 7, 7]);
+            let (h, d) = (floats(host.clone()).unwrap(), floats(direct).unwrap());
+            assert!(h.iter().zip(&d).all(|(x, y)| x.to_bits() == y.to_bits()), "{flavour:?}: forward is the host path");
             let (a, b) = (floats(host).unwrap(), floats(by_level).unwrap());
             assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{flavour:?}");
         }
