@@ -27,8 +27,6 @@ pub struct ConvTranspose2dLayer {
     weight: Option<Param<Tensor<4>>>,
     bias: Option<Param<Tensor<1>>>,
     #[module(skip)]
-    kernel: usize,
-    #[module(skip)]
     packed: Option<Arc<PackedConvTranspose2d>>,
 }
 
@@ -55,12 +53,11 @@ impl ConvTranspose2dLayer {
     ) -> Result<Self> {
         if *device == Device::flex() {
             let packed = Arc::new(PackedConvTranspose2d::new(&weight, &bias, spec)?);
-            return Ok(ConvTranspose2dLayer { weight: None, bias: None, kernel: spec.kernel, packed: Some(packed) });
+            return Ok(ConvTranspose2dLayer { weight: None, bias: None, packed: Some(packed) });
         }
         Ok(ConvTranspose2dLayer {
             weight: Some(Param::from_tensor(to_device(weight, weight_shape(spec), device))),
             bias: Some(Param::from_tensor(to_device(bias, [spec.out_channels], device))),
-            kernel: spec.kernel,
             packed: None,
         })
     }
@@ -71,7 +68,7 @@ impl ConvTranspose2dLayer {
         match (&self.packed, &self.weight, &self.bias) {
             (Some(packed), _, _) => packed_conv_transpose2d(x, packed, true),
             (None, Some(weight), Some(bias)) => {
-                let k = self.kernel;
+                let k = weight.dims()[2];
                 let options = ConvTransposeOptions::new([k, k], [0, 0], [0, 0], [1, 1], 1);
                 relu(conv_transpose2d(x, weight.val(), Some(bias.val()), options))
             }
