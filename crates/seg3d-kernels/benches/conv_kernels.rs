@@ -76,6 +76,8 @@ fn cases() -> Vec<Case> {
         case("mask head 3x3 256", [100, 14, 14], 256, 256, 3, 1),
         im2col(case("mask head 3x3 256", [100, 14, 14], 256, 256, 3, 1)),
         case("mask predictor 1x1 256->80", [100, 28, 28], 256, 80, 1, 1),
+        // The box head's fc6 on 1000 proposals (7x7x256 features) as a 1x1 conv.
+        case("box head fc6 12544->1024", [1, 25, 40], 12544, 1024, 1, 1),
     ]
 }
 
