@@ -8,15 +8,15 @@ use crate::call::ConvCall;
 use crate::packed::PackedMatrix;
 use crate::pixel_blocks::gemm_over_pixels;
 use crate::spec::ConvSpec;
-use crate::threading::Shared;
+use crate::threading::{Shared, SharedMut};
 
 /// Packs OIHW 1x1 weights as the `[C_in x C_out]` matrix.
 pub(crate) fn pack(weight_oihw: &[f32], spec: &ConvSpec, nr: usize) -> PackedMatrix {
     PackedMatrix::pack(spec.in_channels, spec.out_channels, nr, |c, o| weight_oihw[o * spec.in_channels + c])
 }
 
-/// Runs the conv into `out` (NHWC, lengths checked by the caller).
-pub(crate) fn forward(call: &ConvCall<'_>, weights: &PackedMatrix, out: &mut [f32]) {
+/// Runs the conv into `out` (NHWC, its length checked by the caller), writing every value.
+pub(crate) fn forward(call: &ConvCall<'_>, weights: &PackedMatrix, out: SharedMut) {
     let (shape, cin, s) = (call.shape, call.spec.in_channels, call.spec.stride);
     let inp = Shared::new(call.input);
     let a_rows = |_: &mut (), pixels: Range<usize>, rows: &mut Vec<*const f32>| {

@@ -9,6 +9,7 @@ use crate::im2col;
 use crate::isa::{Isa, Machine};
 use crate::packed::{AlignedBuf, PackedMatrix, padded_bias};
 use crate::spec::{Algorithm, ConvSpec, Epilogue, check_len, checked_product};
+use crate::threading::SharedMut;
 use crate::winograd;
 
 /// How to pack a [`PackedConv2d`]: both `None` by default (best available).
@@ -223,13 +224,42 @@ impl PackedConv2d {
 
     /// Runs the conv on NHWC `input` of `[n, h, w]` pixels into NHWC `out`, with the bias and
     /// `epilogue` fused. Every buffer length is checked against the shapes.
-    pub fn forward(&self, input: &[f32], [n, h, w]: [usize; 3], out: &mut [f32], epilogue: Epilogue<'_>) -> Result<()> {
+    pub fn forward(&self, input: &[f32], dims: [usize; 3], out: &mut [f32], epilogue: Epilogue<'_>) -> Result<()> {
+        let len = out.len();
+        self.run(input, dims, SharedMut::new(out), len, epilogue)
+    }
+
+    /// [`PackedConv2d::forward`] into a new NHWC buffer `[n, ho, wo, C_out]`, returned. The
+    /// buffer is not zeroed first (the kernels write every value of it, and nothing reads it
+    /// before): a model's activations are tens of megabytes, and zeroing them cost a pass over
+    /// the memory on one thread per conv. Same values as `forward`, bit for bit.
+    pub fn forward_vec(&self, input: &[f32], [n, h, w]: [usize; 3], epilogue: Epilogue<'_>) -> Result<Vec<f32>> {
+        let [ho, wo] = self.spec.output_hw([h, w])?;
+        let len = checked_product("output", &[n, ho, wo, self.spec.out_channels])?;
+        let mut out = Vec::with_capacity(len);
+        self.run(input, [n, h, w], SharedMut::uninit(&mut out.spare_capacity_mut()[..len]), len, epilogue)?;
+        // SAFETY: `run` returned `Ok` for an output of `len` values, so it wrote each of them
+        // (every output pixel's `C_out` values, by exactly one tile of one algorithm: see
+        // `gemm_over_pixels` and `winograd::forward`).
+        unsafe { out.set_len(len) };
+        Ok(out)
+    }
+
+    /// `forward` into `out`, `out_len` values writable (and not yet read) at its pointer.
+    fn run(
+        &self,
+        input: &[f32],
+        [n, h, w]: [usize; 3],
+        out: SharedMut,
+        out_len: usize,
+        epilogue: Epilogue<'_>,
+    ) -> Result<()> {
         let (cin, cout) = (self.spec.in_channels, self.spec.out_channels);
         let expected_in = checked_product("input", &[n, h, w, cin])?;
         check_len("input", input.len(), expected_in, || format!("NHWC [{n}, {h}, {w}, {cin}]"))?;
         let [ho, wo] = self.spec.output_hw([h, w])?;
         let layout = || format!("NHWC [{n}, {ho}, {wo}, {cout}]");
-        if check_output(&[n, ho, wo, cout], out.len(), &epilogue, layout)? == 0 {
+        if check_output(&[n, ho, wo, cout], out_len, &epilogue, layout)? == 0 {
             return Ok(());
         }
         let call = self.call(Shape { input: Grid { h, w }, output: Grid { h: ho, w: wo }, images: n }, input, epilogue);

@@ -113,14 +113,41 @@ impl PackedConvTranspose2d {
 
     /// Runs the transposed conv on NHWC `input` `[n, h, w, C_in]` into NHWC `out`
     /// `[n, k*h, k*w, C_out]`, with the bias and `epilogue` fused.
-    pub fn forward(&self, input: &[f32], [n, h, w]: [usize; 3], out: &mut [f32], epilogue: Epilogue<'_>) -> Result<()> {
+    pub fn forward(&self, input: &[f32], dims: [usize; 3], out: &mut [f32], epilogue: Epilogue<'_>) -> Result<()> {
+        let len = out.len();
+        self.run(input, dims, SharedMut::new(out), len, epilogue)
+    }
+
+    /// [`PackedConvTranspose2d::forward`] into a new NHWC buffer `[n, k*h, k*w, C_out]`,
+    /// returned, not zeroed first (every value is written, none read before): as
+    /// [`crate::PackedConv2d::forward_vec`]. Same values as `forward`, bit for bit.
+    pub fn forward_vec(&self, input: &[f32], [n, h, w]: [usize; 3], epilogue: Epilogue<'_>) -> Result<Vec<f32>> {
+        let k = self.spec.kernel;
+        let len = checked_product("output", &[n, k * h, k * w, self.spec.out_channels])?;
+        let mut out = Vec::with_capacity(len);
+        self.run(input, [n, h, w], SharedMut::uninit(&mut out.spare_capacity_mut()[..len]), len, epilogue)?;
+        // SAFETY: `run` returned `Ok` for an output of `len` values, so it wrote each of them:
+        // output pixel `(k*y + ky, k*x + kx)` by the GEMM of kernel row `ky` on input pixel `(y, x)`.
+        unsafe { out.set_len(len) };
+        Ok(out)
+    }
+
+    /// `forward` into `out`, `out_len` values writable (and not yet read) at its pointer.
+    fn run(
+        &self,
+        input: &[f32],
+        [n, h, w]: [usize; 3],
+        outp: SharedMut,
+        out_len: usize,
+        epilogue: Epilogue<'_>,
+    ) -> Result<()> {
         let (cin, cout, k) = (self.spec.in_channels, self.spec.out_channels, self.spec.kernel);
         let expected_in = checked_product("input", &[n, h, w, cin])?;
         check_len("input", input.len(), expected_in, || format!("NHWC [{n}, {h}, {w}, {cin}]"))?;
         let [ho, wo] = [k * h, k * w];
         let expected_out = checked_product("output", &[n, ho, wo, cout])?;
         let layout = || format!("NHWC [{n}, {ho}, {wo}, {cout}]");
-        check_len("output", out.len(), expected_out, layout)?;
+        check_len("output", out_len, expected_out, layout)?;
         if let Some(r) = epilogue.residual {
             check_len("residual", r.len(), expected_out, layout)?;
         }
@@ -131,7 +158,7 @@ impl PackedConvTranspose2d {
         let (input_grid, output_grid) = (Grid { h, w }, Grid { h: ho, w: wo });
         let mr = self.isa.tile_rows();
         let block = block_size(pixels, BLOCK_ROWS, mr);
-        let (inp, outp) = (Shared::new(input), SharedMut::new(out));
+        let inp = Shared::new(input);
         let residual = epilogue.residual.map(Shared::new);
         let relu = epilogue.relu;
         let machine = self.machine;

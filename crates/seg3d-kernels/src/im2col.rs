@@ -9,6 +9,7 @@ use crate::packed::{LINE, PackedMatrix, round_up};
 use crate::pixel_blocks::gemm_over_pixels;
 use crate::scratch::Scratch;
 use crate::spec::ConvSpec;
+use crate::threading::SharedMut;
 
 /// Packs OIHW weights as the `[k*k*C_in x C_out]` matrix with rows in `(ky, kx, c_in)` order.
 pub(crate) fn pack(weight_oihw: &[f32], spec: &ConvSpec, nr: usize) -> PackedMatrix {
@@ -43,8 +44,8 @@ fn fill_row(row: &mut [f32], input: &[f32], spec: &ConvSpec, shape: &Shape, (img
     }
 }
 
-/// Runs the conv into `out` (NHWC, lengths checked by the caller).
-pub(crate) fn forward(call: &ConvCall<'_>, weights: &PackedMatrix, out: &mut [f32]) {
+/// Runs the conv into `out` (NHWC, its length checked by the caller), writing every value.
+pub(crate) fn forward(call: &ConvCall<'_>, weights: &PackedMatrix, out: SharedMut) {
     let depth = weights.k;
     // Rows start on cache lines.
     let stride = round_up(depth, LINE);

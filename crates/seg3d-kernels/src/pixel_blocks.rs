@@ -18,20 +18,19 @@ use crate::threading::{Shared, SharedMut, block_size};
 /// # Safety
 /// Every pointer `a_rows` pushes is readable at `0..weights.k` until the block's GEMM is done;
 /// `weights` was packed for `call.machine`; `out` (and the call's residual) holds the output's
-/// `pixels x C_out` values, `C_out = weights.n`.
+/// `pixels x C_out` values, `C_out = weights.n`. Every one of them is written (the first `K`
+/// chunk of a tile stores without reading), so `out` may start uninitialised.
 pub(crate) unsafe fn gemm_over_pixels<T>(
     call: &ConvCall<'_>,
     weights: &PackedMatrix,
-    out: &mut [f32],
+    out: SharedMut,
     init: impl Fn(usize) -> T + Sync + Send,
     a_rows: impl Fn(&mut T, Range<usize>, &mut Vec<*const f32>) + Sync + Send,
 ) {
     let (pixels, channels) = (call.output_pixels(), weights.n);
-    debug_assert!(out.len() >= pixels * channels);
     debug_assert!(call.residual.is_none_or(|r| r.len() >= pixels * channels));
     let (block, groups) = blocking(pixels, weights, call.mr);
     let panels = weights.panels();
-    let out = SharedMut::new(out);
     let residual = call.residual.map(Shared::new);
     let (machine, bias, relu) = (call.machine, call.bias, call.relu);
     (0..pixels.div_ceil(block) * groups).into_par_iter().for_each_init(

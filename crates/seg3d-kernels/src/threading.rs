@@ -1,6 +1,8 @@
 //! Sharing buffers with rayon's threads: raw pointers that the blocks of a conv write through,
 //! each block to its own disjoint rows or pixels, and the block size that keeps every thread busy.
 
+use std::mem::MaybeUninit;
+
 use crate::packed::round_up;
 
 /// A pointer that may cross threads. Every use says why its accesses do not race.
@@ -15,6 +17,12 @@ unsafe impl Sync for SharedMut {}
 impl SharedMut {
     pub(crate) fn new(slice: &mut [f32]) -> SharedMut {
         SharedMut(slice.as_mut_ptr())
+    }
+
+    /// Of memory not yet initialised: an output that the kernel writes in full before
+    /// anything reads it, so it needs no zeroing first.
+    pub(crate) fn uninit(slice: &mut [MaybeUninit<f32>]) -> SharedMut {
+        SharedMut(slice.as_mut_ptr().cast())
     }
 
     /// The pointer (a method, so that closures capture the wrapper, not the raw field).

@@ -446,8 +446,9 @@ impl KernelOp for OutputPhase<'_> {
 /// Runs the conv, block of tiles after block; within a block each phase runs on rayon's
 /// threads: input transforms by tiles, then the 36 GEMMs (each `U_e` read once per block),
 /// then output transforms by tiles. The caller has checked every buffer length against the
-/// shapes and `spec`, and `spec` is 3x3 stride 1.
-pub(crate) fn forward(call: &ConvCall<'_>, weights: &[PackedMatrix], out: &mut [f32]) {
+/// shapes and `spec`, and `spec` is 3x3 stride 1. Every output value is written (each pixel by
+/// the output transform of its tile), none read, so `out` may start uninitialised.
+pub(crate) fn forward(call: &ConvCall<'_>, weights: &[PackedMatrix], out: SharedMut) {
     use rayon::prelude::*;
 
     let ConvCall { machine, mr, spec, shape, bias, input: inp, residual, relu } = *call;
@@ -469,7 +470,7 @@ pub(crate) fn forward(call: &ConvCall<'_>, weights: &[PackedMatrix], out: &mut [
         output,
         tiles,
         inp: Shared::new(inp),
-        out: SharedMut::new(out),
+        out,
         residual: residual.map(Shared::new),
         relu,
         ldv,

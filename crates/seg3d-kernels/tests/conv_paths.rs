@@ -17,6 +17,11 @@ use seg3d_kernels::{
     PackedConvTranspose2d, forward_chain, gamma,
 };
 
+/// The bit patterns of `v` (NaN compares equal to itself here).
+fn bits(v: &[f32]) -> Vec<u32> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
 #[derive(Debug, Clone, Copy)]
 enum Ending {
     Bias,
@@ -46,8 +51,12 @@ fn check(shape: Shape, algorithm: Algorithm, isa: Isa, ending: Ending, seed: u64
         PackedConv2d::with_options(&weight, &bias, spec, PackOptions { isa: Some(isa), algorithm: Some(algorithm) })
             .expect("valid spec");
     assert_eq!(conv.algorithm(), algorithm);
+    // NaN first: a value the kernel failed to write would stay NaN and fail the comparison.
     let mut out = vec![f32::NAN; s.n * ho * wo * s.cout];
     conv.forward(&input, [s.n, s.h, s.w], &mut out, Epilogue { residual, relu }).expect("sizes match");
+    // The unzeroed buffer of `forward_vec` gets the same writes: every value, the same bits.
+    let fresh = conv.forward_vec(&input, [s.n, s.h, s.w], Epilogue { residual, relu }).expect("sizes match");
+    assert_eq!(bits(&fresh), bits(&out), "{isa:?} {algorithm:?} {s:?} {ending:?}: forward_vec differs from forward");
 
     let Reference { y, abs_scale, max_abs_pre_relu } = conv_reference(&s, &input, &weight, &bias, residual, relu);
     let taps = s.k * s.k * s.cin;
@@ -191,6 +200,8 @@ fn transposed_conv_matches_the_reference() {
                 let conv = PackedConvTranspose2d::with_isa(&weight, &bias, spec, isa).expect("valid spec");
                 let mut out = vec![f32::NAN; n * ho * wo * cout];
                 conv.forward(&input, [n, h, w], &mut out, Epilogue { residual, relu }).expect("sizes match");
+                let fresh = conv.forward_vec(&input, [n, h, w], Epilogue { residual, relu }).expect("sizes match");
+                assert_eq!(bits(&fresh), bits(&out), "{isa:?} k{k} {cin}->{cout} {ending:?}: forward_vec differs");
                 // Reference: out[k*y + ky, k*x + kx, o] = b[o] + Σ_c in[y, x, c] w[c, o, ky, kx].
                 let mut bound = vec![0.0; out.len()];
                 let mut y_ref = vec![0.0; out.len()];

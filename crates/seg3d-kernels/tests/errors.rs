@@ -48,6 +48,12 @@ fn forward_rejects_wrong_input_output_and_residual_lengths() {
     let err = conv.forward(&input, [2, 6, 7], &mut out, Epilogue::residual_relu(&residual)).unwrap_err();
     assert!(matches!(err, KernelError::BufferLength { buffer: "residual", got: 5, .. }), "{err}");
     conv.forward(&input, [2, 6, 7], &mut out, Epilogue::relu()).expect("right sizes run");
+    // The buffer `forward_vec` makes has the output's length; the other buffers are checked alike.
+    let err = conv.forward_vec(&input[1..], [2, 6, 7], Epilogue::bias()).unwrap_err();
+    assert!(matches!(err, KernelError::BufferLength { buffer: "input", .. }), "{err}");
+    let err = conv.forward_vec(&input, [2, 6, 7], Epilogue::residual_relu(&residual)).unwrap_err();
+    assert!(matches!(err, KernelError::BufferLength { buffer: "residual", got: 5, .. }), "{err}");
+    assert_eq!(conv.forward_vec(&input, [2, 6, 7], Epilogue::relu()).expect("right sizes run").len(), out.len());
 }
 
 #[test]
@@ -56,12 +62,15 @@ fn forward_rejects_inputs_smaller_than_the_kernel() {
     let conv = PackedConv2d::new(&[0.0; 49], &[0.0], spec).unwrap();
     let err = conv.forward(&[0.0; 4], [1, 2, 2], &mut [], Epilogue::bias()).unwrap_err();
     assert!(matches!(err, KernelError::InputTooSmall { height: 2, width: 2, kernel: 7, padding: 1 }), "{err}");
+    let err = conv.forward_vec(&[0.0; 4], [1, 2, 2], Epilogue::bias()).unwrap_err();
+    assert!(matches!(err, KernelError::InputTooSmall { height: 2, width: 2, kernel: 7, padding: 1 }), "{err}");
 }
 
 #[test]
 fn an_empty_batch_is_no_work() {
     let conv = PackedConv2d::new(&[0.0; 180], &[0.0; 5], spec3x3()).unwrap();
     conv.forward(&[], [0, 6, 7], &mut [], Epilogue::bias()).expect("nothing to do");
+    assert!(conv.forward_vec(&[], [0, 6, 7], Epilogue::bias()).expect("nothing to do").is_empty());
 }
 
 #[test]
@@ -75,6 +84,9 @@ fn transposed_conv_checks_its_buffers() {
     let mut out = vec![0.0; 10 * 8 * 2];
     let err = conv.forward(&[0.0; 5 * 4 * 3], [1, 5, 4], &mut out[1..], Epilogue::bias()).unwrap_err();
     assert!(matches!(err, KernelError::BufferLength { buffer: "output", .. }), "{err}");
+    let err = conv.forward_vec(&[0.0; 5 * 4 * 3 - 1], [1, 5, 4], Epilogue::bias()).unwrap_err();
+    assert!(matches!(err, KernelError::BufferLength { buffer: "input", .. }), "{err}");
+    assert_eq!(conv.forward_vec(&[0.0; 5 * 4 * 3], [1, 5, 4], Epilogue::bias()).expect("fits").len(), out.len());
     let err = PackedConvTranspose2d::new(&[], &[], ConvTransposeSpec { kernel: 0, ..spec }).unwrap_err();
     assert!(matches!(err, KernelError::InvalidSpec { field: "kernel", .. }), "{err}");
 }

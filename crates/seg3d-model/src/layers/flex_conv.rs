@@ -66,10 +66,10 @@ fn run(packed: &PackedConv2d, x: &FlexTensor, residual: Option<&FlexTensor>, rel
         Some(r) => Some(channels_last(r)),
         None => None,
     };
-    let mut out = vec![0.0f32; n * ho * wo * cout];
     let residual = residual.as_ref().map(|r| values("residual", r)).transpose()?;
     let epilogue = Epilogue { residual, relu };
-    packed.forward(values("input", &input)?, [n, h, w], &mut out, epilogue).map_err(|e| e.to_string())?;
+    // A new buffer that the kernel fills without zeroing it first.
+    let out = packed.forward_vec(values("input", &input)?, [n, h, w], epilogue).map_err(|e| e.to_string())?;
     Ok(nchw_view_of_nhwc(out, [n, ho, wo, cout]))
 }
 
@@ -84,9 +84,8 @@ fn run_transpose(packed: &PackedConvTranspose2d, x: &FlexTensor, relu: bool) -> 
     }
     let [ho, wo] = packed.output_hw([h, w]);
     let input = channels_last(x);
-    let mut out = vec![0.0f32; n * ho * wo * spec.out_channels];
     let epilogue = Epilogue { residual: None, relu };
-    packed.forward(values("input", &input)?, [n, h, w], &mut out, epilogue).map_err(|e| e.to_string())?;
+    let out = packed.forward_vec(values("input", &input)?, [n, h, w], epilogue).map_err(|e| e.to_string())?;
     Ok(nchw_view_of_nhwc(out, [n, ho, wo, spec.out_channels]))
 }
 
