@@ -9,7 +9,7 @@ use crate::im2col;
 use crate::isa::{Isa, Machine};
 use crate::packed::{AlignedBuf, PackedMatrix, padded_bias};
 use crate::spec::{Algorithm, ConvSpec, Epilogue, check_len, checked_product};
-use crate::threading::SharedMut;
+use crate::threading::{SharedMut, filled_vec};
 use crate::winograd;
 
 /// How to pack a [`PackedConv2d`]: both `None` by default (best available).
@@ -236,13 +236,10 @@ impl PackedConv2d {
     pub fn forward_vec(&self, input: &[f32], [n, h, w]: [usize; 3], epilogue: Epilogue<'_>) -> Result<Vec<f32>> {
         let [ho, wo] = self.spec.output_hw([h, w])?;
         let len = checked_product("output", &[n, ho, wo, self.spec.out_channels])?;
-        let mut out = Vec::with_capacity(len);
-        self.run(input, [n, h, w], SharedMut::uninit(&mut out.spare_capacity_mut()[..len]), len, epilogue)?;
-        // SAFETY: `run` returned `Ok` for an output of `len` values, so it wrote each of them
-        // (every output pixel's `C_out` values, by exactly one tile of one algorithm: see
-        // `gemm_over_pixels` and `winograd::forward`).
-        unsafe { out.set_len(len) };
-        Ok(out)
+        // SAFETY: `run`, returning `Ok` for an output of `len` values, wrote each of them (every
+        // output pixel's `C_out` values, by one tile of one algorithm: see `gemm_over_pixels`
+        // and `winograd::forward`).
+        unsafe { filled_vec(len, |out| self.run(input, [n, h, w], out, len, epilogue)) }
     }
 
     /// `forward` into `out`, `out_len` values writable (and not yet read) at its pointer.

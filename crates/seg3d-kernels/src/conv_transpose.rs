@@ -10,7 +10,7 @@ use crate::gemm::{BLOCK_ROWS, BlockEpilogue, BlockOp};
 use crate::isa::{Isa, Machine};
 use crate::packed::{AlignedBuf, PackedMatrix, padded_bias};
 use crate::spec::{Epilogue, check_len, checked_product};
-use crate::threading::{Shared, SharedMut, block_size};
+use crate::threading::{Shared, SharedMut, block_size, filled_vec};
 
 /// Shape of a transposed conv with kernel = stride and no padding.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -124,12 +124,9 @@ impl PackedConvTranspose2d {
     pub fn forward_vec(&self, input: &[f32], [n, h, w]: [usize; 3], epilogue: Epilogue<'_>) -> Result<Vec<f32>> {
         let k = self.spec.kernel;
         let len = checked_product("output", &[n, k * h, k * w, self.spec.out_channels])?;
-        let mut out = Vec::with_capacity(len);
-        self.run(input, [n, h, w], SharedMut::uninit(&mut out.spare_capacity_mut()[..len]), len, epilogue)?;
-        // SAFETY: `run` returned `Ok` for an output of `len` values, so it wrote each of them:
-        // output pixel `(k*y + ky, k*x + kx)` by the GEMM of kernel row `ky` on input pixel `(y, x)`.
-        unsafe { out.set_len(len) };
-        Ok(out)
+        // SAFETY: `run`, returning `Ok` for an output of `len` values, wrote each of them: output
+        // pixel `(k*y + ky, k*x + kx)` by the GEMM of kernel row `ky` on input pixel `(y, x)`.
+        unsafe { filled_vec(len, |out| self.run(input, [n, h, w], out, len, epilogue)) }
     }
 
     /// `forward` into `out`, `out_len` values writable (and not yet read) at its pointer.

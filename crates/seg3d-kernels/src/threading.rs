@@ -31,6 +31,19 @@ impl SharedMut {
     }
 }
 
+/// A new buffer of `len` values that `write` fills through the pointer it is given, allocated
+/// without zeroing (the output of a conv, tens of megabytes, written in full by the kernel).
+///
+/// # Safety
+/// When `write` returns `Ok`, it has written every one of the `len` values at its pointer.
+pub(crate) unsafe fn filled_vec<E>(len: usize, write: impl FnOnce(SharedMut) -> Result<(), E>) -> Result<Vec<f32>, E> {
+    let mut out = Vec::with_capacity(len);
+    write(SharedMut::uninit(&mut out.spare_capacity_mut()[..len]))?;
+    // SAFETY: the caller guarantees that `write`, having returned `Ok`, wrote all `len` values.
+    unsafe { out.set_len(len) };
+    Ok(out)
+}
+
 /// A read-only pointer that may cross threads.
 #[derive(Clone, Copy)]
 pub(crate) struct Shared(*const f32);
