@@ -16,6 +16,16 @@ pub enum KernelError {
         /// What it must be.
         reason: &'static str,
     },
+    /// A field of a [`crate::PoolSpec`] is out of range.
+    #[error("PoolSpec.{field} = {value} is invalid: {reason}")]
+    InvalidPool {
+        /// The field, e.g. `stride`.
+        field: &'static str,
+        /// Its value.
+        value: usize,
+        /// What it must be.
+        reason: &'static str,
+    },
     /// A buffer has the wrong number of values.
     #[error("{buffer} has {got} values but {expected} are needed ({layout})")]
     BufferLength {

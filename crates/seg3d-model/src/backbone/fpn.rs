@@ -4,14 +4,15 @@
 //! detectron2 `fpn_lateral{2..5}` / `fpn_output{2..5}`.
 
 use burn::module::Module;
-use burn::tensor::module::{interpolate, max_pool2d};
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions, MaxPoolOptions};
+use burn::tensor::module::interpolate;
+use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
 
 use super::feature_maps::{BODY_STAGES, FeatureMaps, PYRAMID_LEVELS};
 use crate::config::{Flavour, ModelConfig, TopBlock};
 use crate::error::Result;
 use crate::layers::conv::{Conv2dLayer, ConvSpec};
+use crate::layers::max_pool::max_pool2d;
 use crate::weights::WeightScope;
 
 /// The pyramid.
@@ -82,7 +83,7 @@ impl Fpn {
             results[i] = Some(self.outputs[i].forward(last_inner.clone()));
         }
         let mut levels: Vec<Tensor<4>> = results.into_iter().map(|r| r.expect("every level computed")).collect();
-        let top = max_pool2d(levels[n - 1].clone(), MaxPoolOptions::new([1, 1]).with_stride([2, 2]));
+        let top = max_pool2d(levels[n - 1].clone(), 1, 2, 0);
         levels.push(top);
         FeatureMaps::new(&PYRAMID_LEVELS, levels)
     }

@@ -4,14 +4,13 @@
 //! `shortcut`).
 
 use burn::module::Module;
-use burn::tensor::module::max_pool2d;
-use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 
 use super::feature_maps::{BODY_STAGES, FeatureMaps};
 use crate::config::{BlockKind, Flavour, ModelConfig};
 use crate::error::Result;
 use crate::layers::conv::{Conv2dLayer, ConvSpec};
+use crate::layers::max_pool::max_pool2d;
 use crate::weights::WeightScope;
 
 /// The scopes of conv `k` (1-based) of a block and of its batch norm.
@@ -147,7 +146,7 @@ impl ResNet {
     /// The stage outputs `res2`..`res5`.
     pub fn forward(&self, x: Tensor<4>) -> FeatureMaps {
         let x = self.stem.forward_relu(x);
-        let mut x = max_pool2d(x, MaxPoolOptions::new([3, 3]).with_stride([2, 2]).with_padding([1, 1]));
+        let mut x = max_pool2d(x, 3, 2, 1);
         let mut outs = Vec::with_capacity(BODY_STAGES.len());
         for stage in &self.stages {
             for block in stage {

@@ -17,30 +17,30 @@ use super::fused_conv::FusedConvBackend;
 
 /// `x` (logically NCHW) with its memory channels-last and dense: `x` itself when it already is
 /// (the output of a previous conv), else a copy.
-fn channels_last(x: &FlexTensor) -> FlexTensor {
+pub(super) fn channels_last(x: &FlexTensor) -> FlexTensor {
     let nhwc = x.permute(&[0, 2, 3, 1]);
     if nhwc.is_contiguous() { nhwc } else { nhwc.to_contiguous() }
 }
 
 /// The shape of a rank-4 tensor.
-fn dims4(what: &str, x: &FlexTensor) -> Result<[usize; 4], String> {
+pub(super) fn dims4(what: &str, x: &FlexTensor) -> Result<[usize; 4], String> {
     let dims = x.layout().shape().to_vec();
     dims.try_into().map_err(|d: Vec<usize>| format!("{what} has rank {}, not 4", d.len()))
 }
 
 /// The f32 values of a dense tensor.
-fn values<'a>(what: &str, x: &'a FlexTensor) -> Result<&'a [f32], String> {
+pub(super) fn values<'a>(what: &str, x: &'a FlexTensor) -> Result<&'a [f32], String> {
     x.as_slice::<f32>().ok_or_else(|| format!("{what} is {:?}, not dense f32", x.dtype()))
 }
 
 /// That `t` holds f32, which is all the kernels take.
-fn check_f32(what: &str, t: &FlexTensor) -> Result<(), String> {
+pub(super) fn check_f32(what: &str, t: &FlexTensor) -> Result<(), String> {
     if t.dtype() == DType::F32 { Ok(()) } else { Err(format!("{what} is {:?}; the kernels take f32", t.dtype())) }
 }
 
 /// The NHWC buffer `out` of shape `nhwc` as the logically NCHW tensor Burn's ops see: a
 /// permuted view, its memory channels-last.
-fn nchw_view_of_nhwc(out: Vec<f32>, nhwc: [usize; 4]) -> FlexTensor {
+pub(super) fn nchw_view_of_nhwc(out: Vec<f32>, nhwc: [usize; 4]) -> FlexTensor {
     let layout = Layout::contiguous(Shape::from(nhwc.to_vec()));
     FlexTensor::new(Bytes::from_elems(out), layout, DType::F32).permute(&[0, 3, 1, 2])
 }
