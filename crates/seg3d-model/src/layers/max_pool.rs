@@ -7,8 +7,8 @@
 //! flex pooling read the stem's permuted 64 x 400 x 544 output across its strides (110 ms of a
 //! 1 s backbone) and returned NCHW memory, which both first convs of `res2` then copied back to
 //! channels-last. The kernel's output is channels-last too, handed back as the NCHW view Burn's
-//! ops see. Max is exact and both follow PyTorch on NaN (a NaN in the window wins), so the
-//! values are the same bits either way.
+//! ops see. Max is exact, so on finite values both give the same bits (tested); on NaN the
+//! kernel follows PyTorch (a NaN in the window wins).
 
 // ndarray is deprecated upstream but still one of our backends; the generated dispatch names it.
 #![allow(deprecated)]
