@@ -239,7 +239,7 @@ impl PackedConv2d {
         // SAFETY: `run`, returning `Ok` for an output of `len` values, wrote each of them (every
         // output pixel's `C_out` values, by one tile of one algorithm: see `gemm_over_pixels`
         // and `winograd::forward`).
-        unsafe { filled_vec(len, |out| self.run(input, [n, h, w], out, len, epilogue)) }
+        unsafe { filled_vec(len, |out| self.run(input, [n, h, w], SharedMut::uninit(out), len, epilogue)) }
     }
 
     /// `forward` into `out`, `out_len` values writable (and not yet read) at its pointer.

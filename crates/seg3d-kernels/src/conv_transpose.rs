@@ -126,7 +126,7 @@ impl PackedConvTranspose2d {
         let len = checked_product("output", &[n, k * h, k * w, self.spec.out_channels])?;
         // SAFETY: `run`, returning `Ok` for an output of `len` values, wrote each of them: output
         // pixel `(k*y + ky, k*x + kx)` by the GEMM of kernel row `ky` on input pixel `(y, x)`.
-        unsafe { filled_vec(len, |out| self.run(input, [n, h, w], out, len, epilogue)) }
+        unsafe { filled_vec(len, |out| self.run(input, [n, h, w], SharedMut::uninit(out), len, epilogue)) }
     }
 
     /// `forward` into `out`, `out_len` values writable (and not yet read) at its pointer.

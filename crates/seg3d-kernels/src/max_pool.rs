@@ -11,6 +11,7 @@ use rayon::prelude::*;
 
 use crate::error::{KernelError, Result};
 use crate::spec::{check_len, checked_product};
+use crate::threading::filled_vec;
 
 /// The window: `kernel x kernel`, moved by `stride`, the input padded by `padding` on each side.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -51,12 +52,14 @@ pub fn max_pool2d(input: &[f32], [n, h, w, c]: [usize; 4], spec: PoolSpec) -> Re
     let expected = checked_product("input", &[n, h, w, c])?;
     check_len("input", input.len(), expected, || format!("NHWC [{n}, {h}, {w}, {c}]"))?;
     let len = checked_product("output", &[n, ho, wo, c])?;
-    let mut out: Vec<f32> = Vec::with_capacity(len);
-    if len > 0 {
-        let (k, s, p) = (spec.kernel, spec.stride, spec.padding);
-        // The window's input range along one axis of `size`, clipped.
-        let span = |o: usize, size: usize| (o * s).saturating_sub(p)..(o * s + k - p).min(size);
-        out.spare_capacity_mut()[..len].par_chunks_mut(wo * c).enumerate().for_each_init(
+    let (k, s, p) = (spec.kernel, spec.stride, spec.padding);
+    // The window's input range along one axis of `size`, clipped.
+    let span = |o: usize, size: usize| (o * s).saturating_sub(p)..(o * s + k - p).min(size);
+    let pool = |out: &mut [MaybeUninit<f32>]| -> Result<()> {
+        if len == 0 {
+            return Ok(());
+        }
+        out.par_chunks_mut(wo * c).enumerate().for_each_init(
             || vec![0.0f32; c],
             |acc, (row, dst)| {
                 let (img, oy) = (row / ho, row % ho);
@@ -79,10 +82,11 @@ pub fn max_pool2d(input: &[f32], [n, h, w, c]: [usize; 4], spec: PoolSpec) -> Re
                 }
             },
         );
-    }
-    // SAFETY: the chunks cover the `len` values (rows of `wo * c`) and each was written above:
+        Ok(())
+    };
+    // SAFETY: the chunks cover the `len` values (rows of `wo * c`) and `pool` writes each:
     // every output pixel `ox < wo` of every row, all `c` channels.
-    unsafe { out.set_len(len) };
+    let out = unsafe { filled_vec(len, pool) }?;
     Ok((out, [ho, wo]))
 }
 

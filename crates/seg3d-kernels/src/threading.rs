@@ -31,14 +31,18 @@ impl SharedMut {
     }
 }
 
-/// A new buffer of `len` values that `write` fills through the pointer it is given, allocated
-/// without zeroing (the output of a conv, tens of megabytes, written in full by the kernel).
+/// A new buffer of `len` values that `write` fills, allocated without zeroing (a kernel's output,
+/// tens of megabytes, written in full by the kernel): `write` gets the `len` uninitialised
+/// values (a conv passes them on as [`SharedMut::uninit`]).
 ///
 /// # Safety
-/// When `write` returns `Ok`, it has written every one of the `len` values at its pointer.
-pub(crate) unsafe fn filled_vec<E>(len: usize, write: impl FnOnce(SharedMut) -> Result<(), E>) -> Result<Vec<f32>, E> {
+/// When `write` returns `Ok`, it has written every one of the `len` values.
+pub(crate) unsafe fn filled_vec<E>(
+    len: usize,
+    write: impl FnOnce(&mut [MaybeUninit<f32>]) -> Result<(), E>,
+) -> Result<Vec<f32>, E> {
     let mut out = Vec::with_capacity(len);
-    write(SharedMut::uninit(&mut out.spare_capacity_mut()[..len]))?;
+    write(&mut out.spare_capacity_mut()[..len])?;
     // SAFETY: the caller guarantees that `write`, having returned `Ok`, wrote all `len` values.
     unsafe { out.set_len(len) };
     Ok(out)
