@@ -61,22 +61,18 @@ pub fn max_pool2d(x: Tensor<4>, kernel: usize, stride: usize, padding: usize) ->
 
 #[cfg(test)]
 mod tests {
+    use burn::backend::flex::Flex;
     use burn::tensor::module::max_pool2d as burn_max_pool2d;
     use burn::tensor::ops::MaxPoolOptions;
     use burn::tensor::{Device, TensorData};
 
     use super::*;
+    use crate::test_values::values;
 
-    /// Seeded values in [-1, 1), a few of them repeated so that windows hold ties.
+    /// Seeded values with every 7th one the same, so that windows hold ties.
     fn input(device: &Device, dims: [usize; 4]) -> Tensor<4> {
-        let n: usize = dims.iter().product();
-        let mut state = 99u32;
-        let v: Vec<f32> = (0..n)
-            .map(|i| {
-                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                if i % 7 == 0 { 0.25 } else { (state >> 8) as f32 / (1 << 23) as f32 - 1.0 }
-            })
-            .collect();
+        let mut v = values(dims.iter().product(), 99);
+        v.iter_mut().step_by(7).for_each(|x| *x = 0.25);
         Tensor::from_data(TensorData::new(v, dims), device)
     }
 
@@ -84,27 +80,31 @@ mod tests {
         t.into_data().to_vec::<f32>().unwrap().iter().map(|v| v.to_bits()).collect()
     }
 
-    /// The op gives Burn's pooling's bits on flex (on NCHW memory and on the channels-last view
-    /// a conv writes) and on ndarray, for the stem's 3x3/2 window and FPN's 1x1/2.
+    /// On flex the op (seg3d-kernels) gives the bits of Burn's pooling on ndarray, on NCHW memory
+    /// and on the channels-last view a conv writes, and its output memory is channels-last; on
+    /// ndarray the op is Burn's pooling itself. The stem's 3x3/2 window and FPN's 1x1/2.
     #[test]
-    fn the_op_is_burns_max_pool_on_every_cpu_backend_and_layout() {
-        for device in [Device::flex(), Device::ndarray()] {
-            for (k, s, p, dims) in [(3, 2, 1, [2, 19, 13, 11]), (1, 2, 0, [1, 8, 7, 6]), (3, 2, 1, [1, 64, 10, 12])] {
-                let x = input(&device, dims);
-                let want =
-                    burn_max_pool2d(x.clone(), MaxPoolOptions::new([k, k]).with_stride([s, s]).with_padding([p, p]));
-                let got = max_pool2d(x.clone(), k, s, p);
-                assert_eq!(got.dims(), want.dims());
-                assert_eq!(bits(got), bits(want.clone()), "{device:?} k{k} s{s} p{p} {dims:?}, NCHW input");
-                // The same values in channels-last memory, seen as NCHW.
-                let [n, c, h, w] = dims;
-                let nhwc = x.permute([0, 2, 3, 1]).reshape([n, h, w, c]);
-                let view = Tensor::from_data(nhwc.into_data(), &device).permute([0, 3, 1, 2]);
-                assert_eq!(
-                    bits(max_pool2d(view, k, s, p)),
-                    bits(want),
-                    "{device:?} k{k} s{s} p{p} {dims:?}, channels-last input"
-                );
+    fn the_op_is_burns_max_pool_and_writes_channels_last_on_flex() {
+        #[allow(deprecated)] // ndarray is deprecated upstream but still one of our backends
+        let reference_device = Device::ndarray();
+        let flex = Device::flex();
+        for (k, s, p, dims) in [(3, 2, 1, [2, 19, 13, 11]), (1, 2, 0, [1, 8, 7, 6]), (3, 2, 1, [1, 64, 10, 12])] {
+            let options = MaxPoolOptions::new([k, k]).with_stride([s, s]).with_padding([p, p]);
+            let want = burn_max_pool2d(input(&reference_device, dims), options);
+            let want_dims = want.dims();
+            let want = bits(want);
+            assert_eq!(bits(max_pool2d(input(&reference_device, dims), k, s, p)), want, "ndarray k{k} s{s} p{p}");
+            let x = input(&flex, dims);
+            // The same values in channels-last memory, seen as NCHW.
+            let [n, c, h, w] = dims;
+            let nhwc = x.clone().permute([0, 2, 3, 1]).reshape([n, h, w, c]);
+            let view = Tensor::from_data(nhwc.into_data(), &flex).permute([0, 3, 1, 2]);
+            for (memory, x) in [("NCHW", x), ("channels-last", view)] {
+                let got = max_pool2d(x, k, s, p);
+                assert_eq!(got.dims(), want_dims, "flex k{k} s{s} p{p} {memory}");
+                let primitive = got.clone().try_into_primitive::<Flex>().expect("a flex tensor");
+                assert!(primitive.permute(&[0, 2, 3, 1]).is_contiguous(), "{memory}: output memory is not NHWC");
+                assert_eq!(bits(got), want, "flex k{k} s{s} p{p} {dims:?}, {memory} input");
             }
         }
     }

@@ -102,6 +102,8 @@ impl StandardMaskHead {
     /// same sums whatever else is in its pass, so they are those of one pass over all (tested).
     pub fn class_logits(&self, pooled: Tensor<4>, channels: &[usize]) -> Tensor<4> {
         let n = pooled.dims()[0];
+        // One pass needs no split and no concatenation; zero detections go this way too, since
+        // `cat` of no tensors is an error.
         if n <= BOXES_PER_PASS {
             return select_class_channel(self.logits(pooled), channels);
         }

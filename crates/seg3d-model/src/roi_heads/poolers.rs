@@ -196,8 +196,10 @@ mod tests {
             let by_level = RoiPooler::forward_levels(&levels, &boxes, &assignment, &params);
             assert_eq!(host.dims(), [boxes.len(), c, 7, 7]);
             let (h, d) = (floats(host.clone()).unwrap(), floats(direct).unwrap());
+            assert_eq!(h.len(), d.len(), "{flavour:?}: the host path's length");
             assert!(h.iter().zip(&d).all(|(x, y)| x.to_bits() == y.to_bits()), "{flavour:?}: forward is the host path");
             let (a, b) = (floats(host).unwrap(), floats(by_level).unwrap());
+            assert_eq!(a.len(), b.len(), "{flavour:?}: the levels path's length");
             assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "{flavour:?}");
         }
     }
