@@ -430,10 +430,20 @@ def in_turn_summary(runs: dict, first: str, second: str) -> tuple[list, dict, di
     return ratios, med, rss
 
 
+def in_turn_report(args, lines: list, report: dict, failed: int) -> int:
+    """Prints an in-turn table, writes its record to --json, and gives the exit status (1 if a
+    round failed)."""
+    print("\n".join(lines), flush=True)
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=1))
+        say(f"wrote {args.json}")
+    return 1 if failed else 0
+
+
 def alternate(args, images: list, ns: list, backends: list) -> int:
     """seg3d's two models in turn, one process each per round, so that both see the same windows
-    of the machine's speed (which drifts by 1.3x within minutes on shared machines): prints per
-    N the medians and each round's PointRend / Mask R-CNN ratio."""
+    of the machine's speed (which drifted by up to 1.7x within minutes on the project's
+    machines): prints per N the medians and each round's PointRend / Mask R-CNN ratio."""
     args.runs = 1
     infos = {m: json.loads((args.cache / f"{name}.json").read_text())
              for m, name in (("maskrcnn", TV_NAME), ("pointrend", PRN_NAME))}
@@ -463,11 +473,7 @@ def alternate(args, images: list, ns: list, backends: list) -> int:
                              f"({heads['pointrend']:.0f}) | {' '.join(f'{x:.2f}' for x in ratios)} | "
                              f"**{statistics.median(ratios):.2f}x** | {rss['maskrcnn']} / {rss['pointrend']} |")
                 report["alternate"].append({"backend": b, "image": str(image), "n": n, "runs": runs, "ratios": ratios})
-    print("\n".join(lines), flush=True)
-    if args.json:
-        args.json.write_text(json.dumps(report, indent=1))
-        say(f"wrote {args.json}")
-    return 1 if failed else 0
+    return in_turn_report(args, lines, report, failed)
 
 
 def alternate_ort(args, images: list, ns: list) -> int:
@@ -498,11 +504,7 @@ def alternate_ort(args, images: list, ns: list) -> int:
             lines.append(f"| {n} | {med['ort']:.0f} | {med['seg3d']:.0f} | {' '.join(f'{x:.2f}' for x in ratios)} | "
                          f"**{statistics.median(ratios):.2f}x** | {rss['ort']} / {rss['seg3d']} |")
             report["alternate_ort"].append({"image": str(image), "n": n, "runs": runs, "ratios": ratios})
-    print("\n".join(lines), flush=True)
-    if args.json:
-        args.json.write_text(json.dumps(report, indent=1))
-        say(f"wrote {args.json}")
-    return 1 if failed else 0
+    return in_turn_report(args, lines, report, failed)
 
 
 def image_key(image: Path, info: dict) -> str:
