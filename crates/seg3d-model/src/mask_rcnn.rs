@@ -16,7 +16,7 @@ use crate::preprocess::{Preprocessed, RgbImage, boxes_to_original, preprocess_de
 use crate::proposal_generator::Rpn;
 use crate::roi_heads::{RawDetection, RoiHeads};
 use crate::transfer::to_device;
-use crate::weights::{WeightFile, WeightLoader};
+use crate::weights::{DigestStatus, WeightFile, WeightLoader};
 
 /// Mask R-CNN (or PointRend) with a ResNet-FPN backbone.
 #[derive(Debug)]
@@ -26,6 +26,8 @@ pub struct MaskRcnn {
     backbone: Backbone,
     proposal_generator: Rpn,
     roi_heads: RoiHeads,
+    /// What the digest check of the weights file found when it was loaded.
+    weights_digests: DigestStatus,
 }
 
 impl MaskRcnn {
@@ -39,8 +41,9 @@ impl MaskRcnn {
     /// Builds the model from an opened file with an explicit config.
     pub fn from_file(file: &WeightFile, config: ModelConfig, device: &Device) -> Result<Self> {
         config.validate()?;
-        let loader = file.loader()?;
-        let model = Self::build(&loader, config, device)?;
+        let (loader, digests) = file.checked_loader()?;
+        let mut model = Self::build(&loader, config, device)?;
+        model.weights_digests = digests;
         loader.finish()?;
         Ok(model)
     }
@@ -57,6 +60,7 @@ impl MaskRcnn {
             roi_heads: RoiHeads::load(&w.pp("roi_heads"), &config, device)?,
             config,
             device: device.clone(),
+            weights_digests: DigestStatus::NotRecorded,
         })
     }
 
@@ -72,6 +76,12 @@ impl MaskRcnn {
     /// The config.
     pub fn config(&self) -> &ModelConfig {
         &self.config
+    }
+
+    /// What the digest check of its weights file found: [`DigestStatus::NotRecorded`] for a
+    /// file without digests, whose damage could not be detected (a caller may warn).
+    pub fn weights_digests(&self) -> DigestStatus {
+        self.weights_digests
     }
 
     /// The device the model runs on.

@@ -6,9 +6,10 @@
 //!
 //! Metadata key [`DIGEST_METADATA_KEY`]; its value is a JSON object mapping every tensor name
 //! to the lowercase hex SHA-256 of its little-endian bytes exactly as stored (so
-//! `hashlib.sha256(tensor_bytes).hexdigest()` in Python), with the keys sorted. Files written
-//! before digests existed carry no such key: they load, and `seg3d inspect` says that nothing
-//! could be checked.
+//! `hashlib.sha256(tensor_bytes).hexdigest()` in Python), and `__metadata__.KEY` to the SHA-256
+//! of every other metadata string (the config among them), with the keys sorted. Files written
+//! before digests existed carry no such key: they load (the command warns), `seg3d inspect`
+//! says that nothing could be checked, and `weights-convert FILE FILE --force` adds them.
 
 use std::collections::BTreeMap;
 

@@ -103,9 +103,9 @@ impl WeightFile {
         Ok(out)
     }
 
-    /// Checks every tensor's stored bytes (and the config metadata) against the SHA-256 digests
-    /// the writer recorded; fails with [`ModelError::CorruptTensor`] naming the first damaged
-    /// one. Files without digests give [`DigestStatus::NotRecorded`].
+    /// Checks every tensor's stored bytes and every metadata string (the config among them)
+    /// against the SHA-256 digests the writer recorded; fails with [`ModelError::CorruptTensor`]
+    /// naming the first damaged one. Files without digests give [`DigestStatus::NotRecorded`].
     pub fn verify_digests(&self) -> Result<DigestStatus> {
         let meta = self.metadata()?;
         let Some(json) = meta.get(DIGEST_METADATA_KEY) else { return Ok(DigestStatus::NotRecorded) };
@@ -114,9 +114,11 @@ impl WeightFile {
         let st = self.parse()?;
         let mut items: Vec<(String, &[u8])> = st.tensors().into_iter().map(|(n, v)| (n, v.data())).collect();
         let tensors = items.len();
-        if let Some(config) = meta.get(CONFIG_METADATA_KEY) {
-            items.push((CONFIG_DIGEST_NAME.to_string(), config.as_bytes()));
-        }
+        items.extend(
+            meta.iter()
+                .filter(|(key, _)| key.as_str() != DIGEST_METADATA_KEY)
+                .map(|(key, value)| (metadata_digest_name(key), value.as_bytes())),
+        );
         digest::verify(&recorded, &items).map_err(|fault| {
             let (name, reason) = match fault {
                 DigestFault::Mismatch(n) => (n, "its bytes do not match the SHA-256 recorded when it was written"),
@@ -128,14 +130,30 @@ impl WeightFile {
         Ok(DigestStatus::Verified { tensors })
     }
 
-    /// Everything [`WeightFile::verify_digests`] checks, and that every stored value is finite
-    /// ([`ModelError::NonFiniteTensor`] names the first tensor that is not): what
-    /// `seg3d inspect` runs, reading every tensor once.
+    /// Everything [`WeightFile::verify_digests`] checks, and that every stored floating-point
+    /// value is finite ([`ModelError::NonFiniteTensor`] names the first tensor that is not):
+    /// what `seg3d inspect` runs, reading every tensor once. Integer and boolean tensors (the
+    /// stage outputs of the test fixtures hold some) have no value to check.
     pub fn verify(&self) -> Result<DigestStatus> {
         let status = self.verify_digests()?;
         let loader = WeightLoader { source: Source::File(self.parse()?), used: RefCell::new(BTreeSet::new()) };
         for t in self.tensor_infos()? {
-            loader.root().host(&t.name, &t.shape)?;
+            match t.dtype.as_str() {
+                "F32" | "F16" | "BF16" => {
+                    loader.root().host(&t.name, &t.shape)?;
+                }
+                "F64" => {
+                    let st = self.parse()?;
+                    let view = st
+                        .tensor(&t.name)
+                        .map_err(|e| ModelError::WeightsFormat { path: self.path.clone(), reason: e.to_string() })?;
+                    let values = view.data().chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap()));
+                    if let Some((index, value)) = values.enumerate().find(|(_, v)| !v.is_finite()) {
+                        return Err(ModelError::NonFiniteTensor { name: t.name, index, value: value as f32 });
+                    }
+                }
+                _ => {}
+            }
         }
         Ok(status)
     }
@@ -143,9 +161,21 @@ impl WeightFile {
     /// A loader that hands out tensors by name and remembers which were used. The tensor
     /// digests, where the file records them, are checked first ([`WeightFile::verify_digests`]).
     pub fn loader(&self) -> Result<WeightLoader<'_>> {
-        self.verify_digests()?;
-        Ok(WeightLoader { source: Source::File(self.parse()?), used: RefCell::new(BTreeSet::new()) })
+        self.checked_loader().map(|(loader, _)| loader)
     }
+
+    /// [`WeightFile::loader`], with what the digest check found: a caller can warn that a file
+    /// without digests cannot be checked for damage.
+    pub fn checked_loader(&self) -> Result<(WeightLoader<'_>, DigestStatus)> {
+        let status = self.verify_digests()?;
+        Ok((WeightLoader { source: Source::File(self.parse()?), used: RefCell::new(BTreeSet::new()) }, status))
+    }
+}
+
+/// The name under which the digest map records the metadata string `key`
+/// (`__metadata__.seg3d_config` for the config, [`CONFIG_DIGEST_NAME`]).
+pub fn metadata_digest_name(key: &str) -> String {
+    format!("__metadata__.{key}")
 }
 
 /// Hands out the tensors of one file by name, checking shapes, and at the end checks that
