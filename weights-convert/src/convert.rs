@@ -11,14 +11,12 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use safetensors::tensor::TensorView;
-use seg3d_model::{
-    CONFIG_DIGEST_NAME, CONFIG_METADATA_KEY, DIGEST_METADATA_KEY, DigestStatus, Flavour, MaskRcnn, ModelConfig,
-    WeightFile, digests_json, published_name,
-};
+use seg3d_model::{CONFIG_METADATA_KEY, DigestStatus, Flavour, MaskRcnn, ModelConfig, WeightFile, published_name};
 
 use crate::checkpoint::{Checkpoint, SourceFormat};
 use crate::error::{ConvertError, Mismatch, ShapeMismatch};
 use crate::presets::{self, Preset};
+use crate::sealed::sealed_bytes;
 use crate::tensor::{OutDtype, RawTensor};
 use crate::{pkl, pth, zip};
 
@@ -143,9 +141,19 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, ConvertError> {
 }
 
 /// Deletes the temporary file unless the conversion got as far as renaming it.
-struct TempFile {
-    path: PathBuf,
-    keep: bool,
+/// A file being written next to its destination, removed unless `keep` is set (after the
+/// rename that puts it in place).
+pub(crate) struct TempFile {
+    pub(crate) path: PathBuf,
+    pub(crate) keep: bool,
+}
+
+impl TempFile {
+    /// A temporary name in `output`'s folder (so that the final rename stays on one file system).
+    pub(crate) fn next_to(output: &Path) -> TempFile {
+        let name = output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        TempFile { path: output.with_file_name(format!(".{name}.{}.partial", std::process::id())), keep: false }
+    }
 }
 
 impl Drop for TempFile {
@@ -154,11 +162,6 @@ impl Drop for TempFile {
             let _ = fs::remove_file(&self.path);
         }
     }
-}
-
-fn temp_path(output: &Path) -> PathBuf {
-    let name = output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    output.with_file_name(format!(".{name}.{}.partial", std::process::id()))
 }
 
 /// The config as JSON with sorted keys (as `docs/model-config.md` describes the metadata).
@@ -332,17 +335,9 @@ pub fn convert(req: &Request) -> Result<Summary, ConvertError> {
         .iter()
         .map(|(n, s, b)| TensorView::new(req.dtype.safetensors(), s.clone(), b).map(|v| (n.clone(), v)))
         .collect::<Result<Vec<_>, _>>()?;
-    // The config and a SHA-256 of every tensor's bytes, so that a reader notices damage that the
-    // safetensors header cannot (see seg3d_model::WeightFile::verify_digests).
-    let config_text = config_json(&config);
-    let digests = digests_json(
-        encoded
-            .iter()
-            .map(|(n, _, b)| (n.as_str(), b.as_slice()))
-            .chain(std::iter::once((CONFIG_DIGEST_NAME, config_text.as_bytes()))),
-    );
-    let metadata =
-        HashMap::from([(CONFIG_METADATA_KEY.to_string(), config_text), (DIGEST_METADATA_KEY.to_string(), digests)]);
+    // The config and a SHA-256 of every tensor's bytes and of the config, so that a reader
+    // notices damage that the safetensors header cannot (see seg3d_model::WeightFile::verify_digests).
+    let metadata = BTreeMap::from([(CONFIG_METADATA_KEY.to_string(), config_json(&config))]);
     let bytes = write_atomically(&req.output, views, metadata, &expected)?;
 
     Ok(Summary {
@@ -374,15 +369,15 @@ pub fn convert(req: &Request) -> Result<Summary, ConvertError> {
 fn write_atomically(
     output: &Path,
     views: Vec<(String, TensorView<'_>)>,
-    metadata: HashMap<String, String>,
+    metadata: BTreeMap<String, String>,
     expected: &[(String, Vec<usize>)],
 ) -> Result<u64, ConvertError> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |error| ConvertError::Io { path, error }
     };
-    let mut temp = TempFile { path: temp_path(output), keep: false };
-    let serialized = safetensors::serialize(views, Some(metadata))?;
+    let mut temp = TempFile::next_to(output);
+    let serialized = sealed_bytes(&safetensors::serialize(views, None)?, &metadata)?;
     let mut file = fs::OpenOptions::new().write(true).create_new(true).open(&temp.path).map_err(io(&temp.path))?;
     file.write_all(&serialized).map_err(io(&temp.path))?;
     file.sync_all().map_err(io(&temp.path))?;

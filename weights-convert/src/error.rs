@@ -151,4 +151,7 @@ pub enum ConvertError {
     /// Serialising the safetensors file failed.
     #[error(transparent)]
     Safetensors(#[from] safetensors::SafeTensorError),
+    /// Writing the safetensors header failed.
+    #[error("cannot write the safetensors header: {0}")]
+    Header(#[from] serde_json::Error),
 }
