@@ -52,6 +52,7 @@ import torchvision_reference as tvref  # noqa: E402
 import train_maskrcnn as tm  # noqa: E402
 import train_pointrend as tp  # noqa: E402
 import detectron2_ref as d2  # noqa: E402
+from sealed_safetensors import seal  # noqa: E402
 from torchvision.ops import FrozenBatchNorm2d, box_iou  # noqa: E402
 
 
@@ -147,6 +148,7 @@ def main() -> int:
     if K < D:
         meta["masks_stored"] = K
     save_file({k: np.ascontiguousarray(v) for k, v in d.items()}, str(args.out), metadata={"seg3d_fixture": json.dumps(meta, sort_keys=True)})
+    seal(args.out)  # the SHA-256 of every tensor, as every committed safetensors file records
     names = cfg["class_names"]
     print(f"{D} detections on {args.scene} (seed {gt['seed']}, index {gt['index']}):")
     for i in range(D):

@@ -39,6 +39,7 @@ from torchvision.ops import FrozenBatchNorm2d
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests" / "reference"))
 import torchvision_reference as tvref  # noqa: E402  (NarrowResNet, block_class, model_config)
+from sealed_safetensors import seal  # noqa: E402
 
 sys.path.insert(0, str(REPO / "training"))
 import schedule  # noqa: E402  (determinism, log, scenes, the training loop)
@@ -155,6 +156,7 @@ def main() -> int:
     sd = {k: v.detach().float().contiguous().clone() for k, v in frozen.state_dict().items()}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     save_file(sd, str(args.out), metadata={"seg3d_config": json.dumps(cfg, sort_keys=True)})
+    seal(args.out)  # the SHA-256 of every tensor, which seg3d checks when it loads the model
     log(f"wrote {args.out} ({args.out.stat().st_size} bytes, {len(sd)} tensors)")
     # quick sanity: the frozen model gives the same detections as the trained one in eval mode
     with torch.no_grad():

@@ -52,6 +52,7 @@ sys.path.insert(0, str(REPO / "training"))
 sys.path.insert(0, str(REPO / "tests" / "reference"))
 import detectron2_ref as d2  # noqa: E402
 import d2_reference as d2ref  # noqa: E402  (seg3d_config)
+from sealed_safetensors import seal  # noqa: E402
 import schedule  # noqa: E402  (determinism, log, scenes, the training loop: as train_maskrcnn.py)
 import train_maskrcnn as tm  # noqa: E402  (load_scene, to_sample: the same data as the Mask R-CNN)
 from detectron2_ref.structures import Boxes, Instances  # noqa: E402
@@ -203,6 +204,7 @@ def main() -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(".tmp")
     save_file(sd, str(tmp), metadata={"seg3d_config": json.dumps(seg3d_config(fcfg, names), sort_keys=True)})
+    seal(tmp)  # the SHA-256 of every tensor, which seg3d checks when it loads the model
     tmp.replace(args.out)
     log(f"wrote {args.out} ({args.out.stat().st_size} bytes, {len(sd)} tensors)")
     # sanity: the frozen model detects on a training scene (at its own size: the predictor resizes)

@@ -60,6 +60,8 @@ import torchvision
 from PIL import Image
 from safetensors.numpy import save_file as np_save_file
 from safetensors.torch import save_file as torch_save_file
+
+from sealed_safetensors import seal
 from torch import nn
 from torch.nn import functional as F
 
@@ -653,16 +655,18 @@ def stage_tensors(spec, bgr: np.ndarray, inst, t: dict) -> dict:
 
 
 def save_fixture(d: dict, path: Path, meta: dict) -> None:
-    """One metadata key only: safetensors keeps ``__metadata__`` in a hash map, so with
-    several keys their order in the header (hence the file bytes) varies between runs."""
+    """Sealed (sealed_safetensors.py): the digests of every tensor, and the header laid out
+    deterministically, so the file is regenerated bit for bit."""
     np_save_file({k: np.ascontiguousarray(v) for k, v in d.items()}, str(path),
                  metadata={"seg3d_fixture": json.dumps(meta, sort_keys=True)})
+    seal(path)
 
 
 def save_state_dict(model, cfg_json: dict, path: Path) -> None:
     sd = {k: v.detach().to(torch.float32).contiguous().clone() for k, v in model.state_dict().items()}
     assert not any(k.endswith("num_batches_tracked") for k in sd)
     torch_save_file(sd, str(path), metadata={"seg3d_config": json.dumps(cfg_json, sort_keys=True)})
+    seal(path)
 
 
 def full_size_state_dict_json(kind: str, path: Path) -> int:

@@ -71,6 +71,8 @@ import torchvision
 from PIL import Image
 from safetensors.numpy import save_file as np_save_file
 from safetensors.torch import save_file as torch_save_file
+
+from sealed_safetensors import seal
 from torch import nn
 from torchvision.models import resnet as tv_resnet
 from torchvision.models._meta import _COCO_CATEGORIES
@@ -833,16 +835,17 @@ def stage_tensors(model: MaskRCNN, image: torch.Tensor, cap: dict) -> dict:
 
 
 def save_fixture(d: dict, path: Path, meta: dict) -> None:
-    # a single metadata key: safetensors serialises the metadata map in hash order, so more
-    # than one key would make the header bytes differ from run to run
+    # sealed (sealed_safetensors.py): the digests of every tensor, and a deterministic header
     metadata = {"seg3d_fixture": json.dumps(meta, sort_keys=True)}
     np_save_file({k: np.ascontiguousarray(v) for k, v in d.items()}, str(path), metadata=metadata)
+    seal(path)
 
 
 def save_state_dict(model: MaskRCNN, cfg: dict, path: Path, dtype=torch.float32) -> dict:
     sd = {k: v.detach().to(dtype).contiguous().clone() for k, v in model.state_dict().items()}
     assert not any(k.endswith("num_batches_tracked") for k in sd)
     torch_save_file(sd, str(path), metadata={"seg3d_config": json.dumps(cfg, sort_keys=True)})
+    seal(path)
     return sd
 
 
