@@ -24,6 +24,16 @@ const FLAG_FIELDS: &[&str] = &[
     "weights",
 ];
 
+/// The one line (`seg3d: warning: ...`) for a weights file that records no tensor digests: it
+/// loads, but damage to its tensor data cannot be detected. Names the command that adds them.
+pub fn no_digests_warning(weights: &std::path::Path) -> String {
+    let w = weights.display();
+    format!(
+        "seg3d: warning: weights file {w} records no SHA-256 digests, so damage to its tensor data cannot be \
+         detected; add them with `weights-convert {w} {w} --force` (tensors unchanged)"
+    )
+}
+
 /// The line `seg3d: error: ...` prints for `e`.
 pub fn describe(e: &Error) -> String {
     let text = match e {

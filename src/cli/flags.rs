@@ -11,7 +11,7 @@ use seg3d::outputs::{CloudFormat, CloudOptions};
 use seg3d::pipeline::{self, ModelOptions, ms};
 use seg3d::{Backend, Error, Result, backend};
 use seg3d_lift::{DepthKind, DepthRange, LiftConfig, OutlierFilter};
-use seg3d_model::MaskRcnn;
+use seg3d_model::{DigestStatus, MaskRcnn};
 
 #[derive(Args)]
 pub struct ModelFlags {
@@ -248,6 +248,9 @@ impl ModelFlags {
         let t0 = Instant::now();
         let device = backend::device(self.detector.backend, self.detector.device.as_deref())?;
         let model = pipeline::load_model(&self.weights, &device, &self.options())?;
+        if model.weights_digests() == DigestStatus::NotRecorded {
+            eprintln!("{}", super::errors::no_digests_warning(&self.weights));
+        }
         eprintln!("loaded {} on {} in {:.0} ms", self.weights.display(), self.detector.backend, ms(t0));
         Ok(model)
     }

@@ -7,7 +7,7 @@ use clap::Args;
 use seg3d::{Result, inputs};
 use seg3d_model::{DigestStatus, WeightFile};
 
-use super::errors::one_line;
+use super::errors::{no_digests_warning, one_line};
 
 #[derive(Args)]
 pub struct InspectArgs {
@@ -38,12 +38,14 @@ pub fn inspect(a: InspectArgs) -> Result<()> {
     println!("dtypes:      {}", d.join("; "));
     match digests {
         DigestStatus::Verified { tensors } => {
-            println!("checked:     SHA-256 of {tensors} tensors and the config match; every value finite")
+            println!("checked:     SHA-256 digests of {tensors} tensors and the metadata match; every value finite")
         }
-        DigestStatus::NotRecorded => println!(
-            "checked:     every value finite; no digests recorded (written before seg3d recorded them), \
-             so damage to the tensor data cannot be detected: convert it again with weights-convert to add them"
-        ),
+        DigestStatus::NotRecorded => {
+            println!(
+                "checked:     every value finite; no digests recorded, so damage to the tensor data cannot be detected"
+            );
+            eprintln!("{}", no_digests_warning(&a.weights));
+        }
     }
     match file.config() {
         Ok(c) => {
