@@ -23,21 +23,21 @@ pub fn box_corners(size: &ObjectSize) -> Option<[[f64; 3]; 8]> {
     Some(out)
 }
 
-/// The label of a measured size: `class L x W x H mm`, or `class diameter D x H mm` for round shapes.
+/// The label of a measured size: `class W x H x D mm` (`ObjectSize::measured`, the numbers of
+/// the demo's table, the viewer and `report.json`), `(lower bound)` when flagged; `class height
+/// H mm` when the size lacks its footprint or diameter.
 pub fn size_label(class: &str, size: &ObjectSize) -> String {
-    let h = size.height.value_mm;
-    let dia = size.diameter.map(|d| d.value.value_mm);
-    let mut s = match (size.shape, dia, size.footprint) {
-        (ShapeHint::BoxLike, _, Some(f)) => {
-            format!("{class} {:.0} x {:.0} x {h:.0} mm", f.length.value_mm, f.width.value_mm)
+    match size.measured() {
+        Some(m) => {
+            let [w, h, d] = m.whd_mm;
+            format!("{class} {w:.0} x {h:.0} x {d:.0} mm{}", if m.lower_bound { " (lower bound)" } else { "" })
         }
-        (_, Some(d), _) => format!("{class} diameter {d:.0} x {h:.0} mm"),
-        _ => format!("{class} height {h:.0} mm"),
-    };
-    if size.lower_bound {
-        s.push_str(" (at least)");
+        None => format!(
+            "{class} height {:.0} mm{}",
+            size.height.value_mm,
+            if size.lower_bound { " (lower bound)" } else { "" }
+        ),
     }
-    s
 }
 
 /// A round object's outline as polylines, camera frame: for a shape standing on the plane (an

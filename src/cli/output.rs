@@ -62,20 +62,30 @@ pub fn process_frame(
     Ok((res, written))
 }
 
-/// The table of lifted instances (scores when a model ran).
+/// The table of lifted instances (scores when a model ran): each one's measured size
+/// (`ObjectSize::measured`, as the viewer, `report.json` and `detections3d.json` give it), or
+/// the PCA box of its visible surface, named so, where no size was measured.
 pub fn print_table(lifted: &LiftedFrame, detections: Option<&[Detection]>) {
-    println!("{:>3}  {:<16} {:>6} {:>8}  {:>26}", "#", "class", "score", "points", "OBB extents (mm)");
+    println!(
+        "{:>3}  {:<16} {:>6} {:>8}  size W x H x D (mm) on the support plane ± stated",
+        "#", "class", "score", "points"
+    );
     for inst in &lifted.instances {
         let score = if detections.is_some() { format!("{:.3}", inst.score) } else { "-".into() };
-        let extents = match (&inst.measurements, inst.empty) {
-            (Some(m), _) => {
-                let e = m.obb.extents;
-                format!("{:.0} x {:.0} x {:.0}", e[0] * 1e3, e[1] * 1e3, e[2] * 1e3)
+        let size = match (inst.size.as_ref().and_then(|s| s.measured()), &inst.measurements, inst.empty) {
+            (Some(m), _, _) => {
+                let ([w, h, d], [uw, uh, ud]) = (m.whd_mm, m.uncertainty_mm);
+                let lower = if m.lower_bound { ", lower bound" } else { "" };
+                format!("{w:.0} x {h:.0} x {d:.0} ± {uw:.0} {uh:.0} {ud:.0}{lower}")
             }
-            (None, Some(r)) => format!("empty: {r:?}"),
-            (None, None) => "empty".into(),
+            (None, Some(m), _) => {
+                let e = m.obb.extents;
+                format!("visible PCA box {:.0} x {:.0} x {:.0}", e[0] * 1e3, e[1] * 1e3, e[2] * 1e3)
+            }
+            (None, None, Some(r)) => format!("empty: {r:?}"),
+            (None, None, None) => "empty".into(),
         };
-        println!("{:>3}  {:<16} {:>6} {:>8}  {:>26}", inst.index, inst.class_name, score, inst.cloud.len(), extents);
+        println!("{:>3}  {:<16} {:>6} {:>8}  {size}", inst.index, inst.class_name, score, inst.cloud.len());
     }
     println!("background: {} points", lifted.background.len());
 }

@@ -9,6 +9,7 @@ use crate::config::LiftConfig;
 use crate::error::Result;
 use crate::lift::{BackgroundCounts, EmptyReason, LiftedFrame, StepCounts};
 use crate::measure::{Measurements, measure};
+use crate::measured_size::MeasuredSize;
 use crate::object_size::ObjectSize;
 use crate::outlier_filter::DepthBand;
 use crate::size_error::SizeError;
@@ -54,6 +55,11 @@ pub struct InstanceReport {
     /// absent when size measurement is off or failed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub size: Option<ObjectSize>,
+    /// `size` as width x height x depth with the uncertainty of each and the lower-bound flag:
+    /// the numbers the viewer's label, the box of `detections3d.json` and the demo's table show
+    /// ([`ObjectSize::measured`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub measured_size: Option<MeasuredSize>,
     /// Why `size` is absent although size measurement is on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub size_error: Option<SizeError>,
@@ -88,6 +94,7 @@ impl LiftedFrame {
                     empty: i.empty,
                     measurements: i.measurements,
                     size: i.size.clone(),
+                    measured_size: i.size.as_ref().and_then(ObjectSize::measured),
                     size_error: i.size_error.clone(),
                 })
                 .collect(),

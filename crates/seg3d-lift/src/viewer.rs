@@ -21,6 +21,7 @@ use crate::cloud::PointCloud;
 use crate::error::{LiftError, Result};
 use crate::lift::LiftedFrame;
 use crate::measure::Obb;
+use crate::measured_size::{MEASURED_SIZE_NAME, MeasuredSize};
 use crate::palette::instance_color;
 
 const TEMPLATE: &str = include_str!("../assets/viewer/page.html");
@@ -51,8 +52,13 @@ pub struct ViewerObject<'a> {
     pub score: f32,
     /// Its points, drawn in `color`.
     pub cloud: &'a PointCloud,
-    /// Its box, drawn as 12 edges with a label on top; `None` draws neither.
+    /// Its box, drawn as 12 edges with a label on top; `None` draws neither. With `size`, the
+    /// box those sizes span (standing on the support plane); without, the PCA box of the
+    /// visible surface, and the label names it so.
     pub obb: Option<Obb>,
+    /// Its measured size ([`ObjectSize::measured`](crate::ObjectSize::measured)), shown on
+    /// the label with its uncertainty and lower-bound flag.
+    pub size: Option<MeasuredSize>,
     /// Its colour (sRGB).
     pub color: [u8; 3],
 }
@@ -108,7 +114,9 @@ pub struct ViewerScene<'a> {
 
 impl<'a> ViewerScene<'a> {
     /// A lifted frame in its camera frame: every instance (colour
-    /// [`instance_color`] of its position, PCA box, empty instances listed
+    /// [`instance_color`] of its position; its gravity-aligned size on the
+    /// support plane and the box standing there where the size was measured,
+    /// else the PCA box of its visible surface; empty instances listed
     /// without points), the background, the camera's own view, and points
     /// 1.5 pixels wide (`point_angle_rad = 1.5 / fx`), so that neighbours
     /// overlap and a surface shows no cracks.
@@ -117,13 +125,20 @@ impl<'a> ViewerScene<'a> {
             .instances
             .iter()
             .enumerate()
-            .map(|(i, inst)| ViewerObject {
-                index: inst.index,
-                class_name: inst.class_name.clone(),
-                score: inst.score,
-                cloud: &inst.cloud,
-                obb: inst.measurements.map(|m| m.obb),
-                color: instance_color(i),
+            .map(|(i, inst)| {
+                let sized = inst.size.as_ref().and_then(|s| Some((s.measured()?, s.support_box()?)));
+                ViewerObject {
+                    index: inst.index,
+                    class_name: inst.class_name.clone(),
+                    score: inst.score,
+                    cloud: &inst.cloud,
+                    obb: match sized {
+                        Some((_, b)) => Some(b),
+                        None => inst.measurements.map(|m| m.obb),
+                    },
+                    size: sized.map(|(m, _)| m),
+                    color: instance_color(i),
+                }
             })
             .collect::<Vec<_>>();
         ViewerScene {
@@ -217,6 +232,7 @@ struct PageView {
 struct PageData {
     title: String,
     note: String,
+    measurement: String,
     frame_id: String,
     clear_color: [u8; 3],
     view: PageView,
@@ -383,10 +399,15 @@ fn fmt_extents(e: [f64; 3]) -> String {
     }
 }
 
-/// Page text for one object: label, size line, legend line.
+/// Page text for one object: label, size line, legend line. The size line is the measured
+/// size (`W × H × D mm ± ...`) where there is one, else the PCA box's sides named as such.
 fn object_text(o: &ViewerObject<'_>) -> (String, Option<String>, String) {
     let label = format!("{} {} {:.2}", o.index, o.class_name, o.score);
-    let size = o.obb.map(|b| fmt_extents(b.extents));
+    let size = match (&o.size, &o.obb) {
+        (Some(s), _) => Some(s.text()),
+        (None, Some(b)) => Some(format!("visible PCA box {}", fmt_extents(b.extents))),
+        (None, None) => None,
+    };
     let legend = match &size {
         Some(s) => format!("{label} · {} points · {s}", o.cloud.len()),
         None => format!("{label} · no points"),
@@ -500,6 +521,11 @@ fn page_data(scene: &ViewerScene<'_>, options: &ViewerOptions) -> Result<(PageDa
     let data = PageData {
         title: options.title.clone(),
         note,
+        measurement: format!(
+            "sizes: {MEASURED_SIZE_NAME}, width × height × depth ± the stated uncertainty; boxes stand on \
+             that plane (a label saying \"visible PCA box\" gives the box of the surface the camera saw, \
+             where no size was measured)"
+        ),
         frame_id: scene.frame_id.clone(),
         clear_color: CLEAR_COLOR,
         view: PageView { initial: view, near, far },
@@ -614,6 +640,7 @@ mod tests {
         let data = PageData {
             title: "</script><script>alert(1)</script>".into(),
             note: String::new(),
+            measurement: String::new(),
             frame_id: "camera".into(),
             clear_color: CLEAR_COLOR,
             view: PageView {
@@ -647,7 +674,15 @@ mod tests {
         cloud: &'a PointCloud,
         background: Option<&'a PointCloud>,
     ) -> ViewerScene<'a> {
-        let object = ViewerObject { index, class_name: class.into(), score: 1.0, cloud, obb: None, color: [1, 2, 3] };
+        let object = ViewerObject {
+            index,
+            class_name: class.into(),
+            score: 1.0,
+            cloud,
+            obb: None,
+            size: None,
+            color: [1, 2, 3],
+        };
         ViewerScene {
             objects: vec![object],
             background,

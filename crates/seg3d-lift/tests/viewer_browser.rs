@@ -124,11 +124,11 @@ impl Obstructions {
     fn new(frame: &LiftedFrame, view: &InitialView, overlays: Vec<[f64; 4]>) -> Obstructions {
         let mut edges = Vec::new();
         for inst in &frame.instances {
-            let m = inst.measurements.unwrap();
+            let obb = drawn_box(inst);
             let corner = |i: usize| {
-                let mut c = Vector3::from(m.obb.center);
+                let mut c = Vector3::from(obb.center);
                 for k in 0..3 {
-                    c += Vector3::from(m.obb.axes[k]) * (if i >> k & 1 == 1 { 0.5 } else { -0.5 } * m.obb.extents[k]);
+                    c += Vector3::from(obb.axes[k]) * (if i >> k & 1 == 1 { 0.5 } else { -0.5 } * obb.extents[k]);
                 }
                 project(view, [c.x, c.y, c.z]).unwrap()
             };
@@ -175,6 +175,12 @@ impl Obstructions {
         let under_edge = self.edges.iter().any(|&(a, b)| to_segment((u, v), a, b) <= 3.0);
         !under_overlay && !under_edge && self.owner[(y as u32 * WIDTH + x as u32) as usize] == owner
     }
+}
+
+/// The box the page draws for an instance: the one standing on the support plane where its
+/// size was measured, else the PCA box of its visible surface.
+fn drawn_box(inst: &seg3d_lift::LiftedInstance) -> seg3d_lift::Obb {
+    inst.size.as_ref().and_then(|s| s.measured().and(s.support_box())).unwrap_or_else(|| inst.measurements.unwrap().obb)
 }
 
 fn on_screen((u, v): (f64, f64)) -> bool {
@@ -385,6 +391,31 @@ fn viewer_loads_shows_toggles_and_picks_in_headless_chromium() {
         })
         .expect("somewhere on screen with no point");
     assert_eq!(pick_text(&mut b, empty), "no point under the cursor");
+    // 5. Each label shows the object's measured size (the one report.json and the demo table
+    // give), with its uncertainty; the side panel says what the sizes and boxes are.
+    let labels = b.eval("JSON.stringify([...document.querySelectorAll('.label')].map((e) => e.textContent))");
+    let labels: Vec<String> = serde_json::from_str(labels.as_str().unwrap()).unwrap();
+    assert_eq!(labels.len(), frame.instances.len(), "{labels:?}");
+    let mut sized = 0;
+    for (inst, label) in frame.instances.iter().zip(&labels) {
+        let head = format!("{} {} {:.2}", inst.index, inst.class_name, inst.score);
+        assert!(label.starts_with(&head), "label {label:?} of {head}");
+        match inst.size.as_ref().and_then(|s| s.measured()) {
+            Some(m) => {
+                let [w, h, d] = m.whd_mm;
+                let text = format!("{w:.0} × {h:.0} × {d:.0} mm ± ");
+                assert!(label.contains(&text), "label {label:?} lacks the measured size {text:?}");
+                sized += 1;
+            }
+            None => assert!(label.contains("visible PCA box"), "label {label:?} does not name its box"),
+        }
+    }
+    assert!(sized > 0, "no object of the test scene had its size measured: {labels:?}");
+    let measurement = b.eval("document.getElementById('measurement').textContent");
+    let measurement = measurement.as_str().unwrap();
+    assert!(measurement.contains("gravity-aligned size on the support plane"), "{measurement}");
+    let note = b.eval("document.getElementById('note').textContent");
+    assert!(note.as_str().unwrap().contains("coordinates in the camera frame"), "{note}");
     let errors = b.eval("document.getElementById('errors').textContent");
     assert_eq!(errors, "", "the page reported errors while used");
 }

@@ -21,6 +21,7 @@ const css = (c) => `rgb(${c[0]}, ${c[1]}, ${c[2]})`;
 document.title = data.title;
 document.getElementById('title').textContent = data.title;
 document.getElementById('note').textContent = `${data.note} · coordinates in the ${data.frame_id} frame, metres`;
+document.getElementById('measurement').textContent = data.measurement;
 
 const host = document.getElementById('view');
 const renderer = new THREE.WebGLRenderer({ antialias: true });
