@@ -4,21 +4,20 @@
 //! the measurement's stated uncertainty, and the mask IoU of the detection matched to it.
 //!
 //! Matching: detections and ground-truth objects are paired greedily by mask IoU (largest
-//! first), pairs below [`MATCH_IOU`] are not matched.
+//! first), pairs below [`MATCH_IOU`] are not matched. A detection matched to no object is a
+//! false detection ([`FalseDetection`]): listed under the table and counted in the summary
+//! (precision beside recall).
 //!
-//! Measuring: the gravity-aligned size seg3d-lift reports on the object's support plane
-//! (`LiftedInstance::size`), read on the object's own axes by its shape ([`size_dims`]): the
-//! height above the plane is the height; a box's footprint length and width are its width and
-//! depth (the generator's width is the longer horizontal side); a cup's, a bottle's or a
-//! ball's diameter is both its width and its depth; a clock's diameter is its width and its
-//! footprint's width its depth (its thickness when it stands on its edge, its diameter again
-//! when it lies flat). The PCA box of the visible surface is reported beside it
+//! Measuring: the gravity-aligned size seg3d-lift reports on the object's support plane,
+//! read as width x height x depth on the object's own axes by its shape
+//! (`ObjectSize::measured`, the same numbers the viewer's labels and `report.json` show; the
+//! generator's width is a box's longer horizontal side). The PCA box of the visible surface is reported beside it
 //! (`visible_box_mm`, extents assigned to the true axes they are closest to, [`measured_dims`]):
 //! it measures what the camera sees, not the object.
 
 use std::path::Path;
 
-use seg3d_lift::{LiftedFrame, ObjectSize, ShapeHint};
+use seg3d_lift::LiftedFrame;
 use seg3d_synth::{GroundTruth, ObjectClass};
 use serde::Serialize;
 
@@ -54,7 +53,8 @@ pub struct ObjectRow {
     pub truncated: bool,
     /// Points of the lifted cloud.
     pub points: Option<usize>,
-    /// Measured width, height, depth, millimetres: the gravity-aligned size ([`size_dims`]).
+    /// Measured width, height, depth, millimetres: the gravity-aligned size
+    /// (`ObjectSize::measured`).
     pub measured_mm: Option<[f64; 3]>,
     /// The stated uncertainty of each, millimetres (bound on the error from the outline's
     /// localisation and the depth noise).
@@ -80,25 +80,6 @@ impl ObjectRow {
 
 /// Largest hidden share of an object counted as unoccluded.
 pub const UNOCCLUDED_SHARE: f64 = 0.01;
-
-/// A measured size as (width, height, depth) on the object's axes, with the uncertainties,
-/// millimetres (see the module docs); `None` when the size lacks a part its shape needs.
-pub fn size_dims(size: &ObjectSize) -> Option<([f64; 3], [f64; 3])> {
-    let h = size.height;
-    let dia = size.diameter.map(|d| d.value);
-    let (w, d) = match size.shape {
-        ShapeHint::UprightCylinder | ShapeHint::Sphere => (dia?, dia?),
-        // standing on its edge: the footprint's width is the thickness; lying flat the size
-        // has the diameter about the vertical axis and no footprint, and the depth is the
-        // diameter again
-        ShapeHint::Disc => (dia?, size.footprint.map_or(dia?, |f| f.width)),
-        ShapeHint::BoxLike => {
-            let f = size.footprint?;
-            (f.length, f.width)
-        }
-    };
-    Some(([w.value_mm, h.value_mm, d.value_mm], [w.uncertainty_mm, h.uncertainty_mm, d.uncertainty_mm]))
-}
 
 /// Reads a scene's ground truth.
 pub fn read_ground_truth(path: &Path) -> Result<GroundTruth> {
@@ -217,16 +198,127 @@ pub fn measured_dims(
     m
 }
 
-/// The table rows: every ground-truth object, with the instance (mask `i` of `masks`, lifted as
-/// `lifted.instances[i]`) matched to it.
-pub fn rows(gt: &GroundTruth, labels: &[u16], masks: &[Vec<bool>], lifted: &LiftedFrame) -> Vec<ObjectRow> {
+/// A detection matched to no ground-truth object.
+#[derive(Clone, Debug, Serialize)]
+pub struct FalseDetection {
+    /// The detection (instance) index.
+    pub instance: usize,
+    /// Its class.
+    pub class: String,
+    /// Its score.
+    pub score: f32,
+    /// The object its mask overlaps most, if any: its id and class.
+    pub overlaps: Option<(u16, String)>,
+    /// The mask IoU with that object (below [`MATCH_IOU`], or that object matched a better
+    /// detection).
+    pub best_iou: f64,
+    /// The size measured for it (`ObjectSize::measured`), millimetres.
+    pub measured_mm: Option<[f64; 3]>,
+    /// Its stated uncertainty, millimetres.
+    pub uncertainty_mm: Option<[f64; 3]>,
+    /// The size was flagged as a lower bound.
+    pub lower_bound: Option<bool>,
+}
+
+/// Every ground-truth object of a scene with the detection matched to it, and the detections
+/// matched to none.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SceneScore {
+    /// One row per ground-truth object.
+    pub objects: Vec<ObjectRow>,
+    /// The detections matched to no object.
+    pub false_detections: Vec<FalseDetection>,
+}
+
+/// Objects found and detections made over one or more scenes: recall and precision.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct DetectionCounts {
+    /// Ground-truth objects.
+    pub objects: usize,
+    /// Of those, matched to a detection.
+    pub matched: usize,
+    /// Detections (instances) made.
+    pub detections: usize,
+    /// Of those, matched to no object.
+    pub false_detections: usize,
+}
+
+impl DetectionCounts {
+    /// The counts of scored scenes.
+    pub fn of<'a>(scores: impl IntoIterator<Item = &'a SceneScore>) -> DetectionCounts {
+        let mut c = DetectionCounts::default();
+        for s in scores {
+            let matched = s.objects.iter().filter(|r| r.instance.is_some()).count();
+            c.objects += s.objects.len();
+            c.matched += matched;
+            c.false_detections += s.false_detections.len();
+            c.detections += matched + s.false_detections.len();
+        }
+        c
+    }
+
+    /// Matched objects over objects; `None` without objects.
+    pub fn recall(&self) -> Option<f64> {
+        (self.objects > 0).then(|| self.matched as f64 / self.objects as f64)
+    }
+
+    /// Matched detections over detections; `None` without detections.
+    pub fn precision(&self) -> Option<f64> {
+        (self.detections > 0).then(|| (self.detections - self.false_detections) as f64 / self.detections as f64)
+    }
+
+    /// `matched M of N objects (recall R); F of D detections false (precision P)`.
+    pub fn line(&self) -> String {
+        let ratio = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |v| format!("{v:.2}"));
+        format!(
+            "matched {} of {} objects (recall {}); {} of {} detection{} false (precision {})",
+            self.matched,
+            self.objects,
+            ratio(self.recall()),
+            self.false_detections,
+            self.detections,
+            if self.detections == 1 { "" } else { "s" },
+            ratio(self.precision())
+        )
+    }
+}
+
+/// Scores a scene: every ground-truth object, with the instance (mask `i` of `masks`, lifted
+/// as `lifted.instances[i]`) matched to it, and the instances matched to no object.
+pub fn score(gt: &GroundTruth, labels: &[u16], masks: &[Vec<bool>], lifted: &LiftedFrame) -> SceneScore {
     let ids: Vec<u16> = gt.objects.iter().map(|o| o.id).collect();
     let iou = mask_ious(masks, labels, &ids);
     let matched = match_greedy(&iou, ids.len(), MATCH_IOU);
+    let mut used = vec![false; masks.len()];
+    for (i, _) in matched.iter().flatten() {
+        used[*i] = true;
+    }
+    let false_detections = (0..masks.len())
+        .filter(|&i| !used[i])
+        .map(|i| {
+            let inst = &lifted.instances[i];
+            let best = iou[i].iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).filter(|(_, v)| **v > 0.0);
+            let measured = inst.size.as_ref().and_then(|s| s.measured());
+            FalseDetection {
+                instance: inst.index,
+                class: inst.class_name.clone(),
+                score: inst.score,
+                overlaps: best.map(|(k, _)| (gt.objects[k].id, gt.objects[k].class.to_string())),
+                best_iou: best.map_or(0.0, |(_, v)| *v),
+                measured_mm: measured.map(|m| m.whd_mm),
+                uncertainty_mm: measured.map(|m| m.uncertainty_mm),
+                lower_bound: measured.map(|m| m.lower_bound),
+            }
+        })
+        .collect();
+    SceneScore { objects: object_rows(gt, &matched, lifted), false_detections }
+}
+
+fn object_rows(gt: &GroundTruth, matched: &[Option<(usize, f64)>], lifted: &LiftedFrame) -> Vec<ObjectRow> {
     let fx = gt.camera.fx;
     gt.objects
         .iter()
-        .zip(matched)
+        .zip(matched.iter().copied())
         .map(|(o, m)| {
             let d = o.dimensions_m;
             let true_m = [d.width, d.height, d.depth];
@@ -264,12 +356,13 @@ pub fn rows(gt: &GroundTruth, labels: &[u16], masks: &[Vec<bool>], lifted: &Lift
                         measured_dims(&meas.obb.axes, &meas.obb.extents, &o.pose.rotation_camera, d.width, d.depth);
                     row.visible_box_mm = Some(got.map(|v| v * 1e3));
                 }
-                match inst.size.as_ref().map(|s| (s, size_dims(s))) {
-                    Some((size, Some((got, unc)))) => {
+                match inst.size.as_ref().map(|s| (s, s.measured())) {
+                    Some((_, Some(m))) => {
+                        let got = m.whd_mm;
                         let err = [0, 1, 2].map(|k| got[k] - true_m[k] * 1e3);
                         row.measured_mm = Some(got);
-                        row.uncertainty_mm = Some(unc);
-                        row.lower_bound = Some(size.lower_bound);
+                        row.uncertainty_mm = Some(m.uncertainty_mm);
+                        row.lower_bound = Some(m.lower_bound);
                         row.error_mm = Some(err);
                         row.error_px = Some(err.map(|v| v * 1e-3 * fx / z));
                     }
@@ -366,8 +459,30 @@ impl ErrorSummary {
     }
 }
 
-/// The table as text (one line per object, a header, and summary lines).
-pub fn table(rows: &[ObjectRow]) -> String {
+/// One line for a false detection: `false  #i class score: ...`.
+pub fn false_detection_line(f: &FalseDetection) -> String {
+    let overlap = match &f.overlaps {
+        Some((id, class)) => format!("best mask IoU {:.3} with object {id} ({class})", f.best_iou),
+        None => "overlaps no object".to_string(),
+    };
+    let size = match (f.measured_mm, f.uncertainty_mm) {
+        (Some(m), Some(u)) => format!(
+            "; measured {} mm ± {:.0} {:.0} {:.0}{}",
+            triple(&m, 0),
+            u[0],
+            u[1],
+            u[2],
+            if f.lower_bound == Some(true) { " (lower bound)" } else { "" }
+        ),
+        _ => String::new(),
+    };
+    format!("false  #{} {} {:.2}: matched to no object; {overlap}{size}\n", f.instance, f.class, f.score)
+}
+
+/// The table as text (one line per object, a header, a line per false detection, and
+/// summary lines).
+pub fn table(scene: &SceneScore) -> String {
+    let rows = &scene.objects;
     let mut s = String::new();
     s.push_str(&format!(
         "{:>2}  {:<6} {:>6} {:>5}  {:>17}  {:>17}  {:>13}  {:>17}  {:>17}  {:>5}  {:<12}\n",
@@ -409,8 +524,11 @@ pub fn table(rows: &[ObjectRow]) -> String {
             det
         ));
     }
-    let found = rows.iter().filter(|r| r.instance.is_some()).count();
-    s.push_str(&format!("matched {found} of {} objects\n", rows.len()));
+    for f in &scene.false_detections {
+        s.push_str(&false_detection_line(f));
+    }
+    s.push_str(&DetectionCounts::of([scene]).line());
+    s.push('\n');
     s.push_str(&ErrorSummary::line("unoccluded", ErrorSummary::of(rows, ObjectRow::unoccluded)));
     s.push_str(&ErrorSummary::line("occluded or truncated", ErrorSummary::of(rows, |r| !r.unoccluded())));
     s

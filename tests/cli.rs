@@ -94,7 +94,7 @@ fn run_on_the_tum_frame_writes_every_output() {
     let n = report["detections"].as_array().unwrap().len();
     assert!(n > 0 && n <= 6, "{n} detections");
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(stdout.contains("OBB extents (mm)") && stdout.contains("timings:"), "{stdout}");
+    assert!(stdout.contains("size W x H x D (mm) on the support plane") && stdout.contains("timings:"), "{stdout}");
     // Exactly the files the report names, plus the background, scene, boxes, report, viewer
     // and the four images.
     let count = std::fs::read_dir(&out).unwrap().count();
@@ -425,14 +425,14 @@ fn force_replaces_a_previous_run_without_stale_files() {
     assert!(std::fs::read_to_string(out.join("background.ply")).unwrap().contains("format ascii 1.0"));
 }
 
-/// `seg3d demo` on a fresh output folder: generates its scene (seed 7, scene 6) with
+/// `seg3d demo --tabletop` on a fresh output folder: generates its scene (seed 7, scene 6) with
 /// seg3d-synth, runs the shipped PointRend model, writes every file `run` writes plus demo.json, and
 /// prints one table row per ground-truth object with its true size from ground_truth.json.
 #[test]
-fn demo_generates_a_scene_runs_the_shipped_model_and_prints_true_sizes() {
+fn demo_tabletop_generates_a_scene_runs_the_shipped_model_and_prints_true_sizes() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("demo");
-    let o = seg3d(&["demo", "--out", &s(&out)]);
+    let o = seg3d(&["demo", "--tabletop", "--out", &s(&out)]);
     ok(&o);
     let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
     let scene = out.join("scenes/scene_0006");
@@ -472,13 +472,13 @@ fn demo_generates_a_scene_runs_the_shipped_model_and_prints_true_sizes() {
     assert!(rows.iter().any(|r| r["instance"].is_u64()), "the shipped model matched no object:\n{stdout}");
 
     // The folder exists now: refused without --force (exit 3), replaced with it.
-    let again = seg3d(&["demo", "--out", &s(&out)]);
+    let again = seg3d(&["demo", "--tabletop", "--out", &s(&out)]);
     assert_eq!(again.status.code(), Some(3), "{}", text(&again));
-    ok(&seg3d(&["demo", "--out", &s(&out), "--force"]));
+    ok(&seg3d(&["demo", "--tabletop", "--out", &s(&out), "--force"]));
 
     // With the true masks every object is found at IoU 1 and no model runs.
     let gt_out = tmp.path().join("demo_gt");
-    let o = seg3d(&["demo", "--out", &s(&gt_out), "--scene", &s(&scene), "--true-masks"]);
+    let o = seg3d(&["demo", "--tabletop", "--out", &s(&gt_out), "--scene", &s(&scene), "--true-masks"]);
     ok(&o);
     let demo = json(&gt_out.join("demo.json"));
     assert_eq!(demo["masks"], "ground truth");
@@ -572,7 +572,7 @@ fn demo_finds_the_shipped_model_next_to_an_installed_binary() {
     std::fs::create_dir(&elsewhere).unwrap();
     let run = |out: &str| {
         std::process::Command::new(&exe)
-            .args(["demo", "--out", out])
+            .args(["demo", "--scenes", "1", "--out", out])
             .current_dir(&elsewhere)
             .env_remove("SEG3D_MODELS")
             .output()
@@ -582,19 +582,19 @@ fn demo_finds_the_shipped_model_next_to_an_installed_binary() {
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("d2_synth_prn_r18n.safetensors is not in any of")
+        err.contains("d2_paper_prn_r18n.safetensors is not in any of")
             && err.contains(&install.join("models").display().to_string())
             && err.contains("set SEG3D_MODELS")
             && err.contains("--weights"),
         "{err}"
     );
-    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/d2_synth_prn_r18n.safetensors");
-    std::fs::copy(&shipped, install.join("models/d2_synth_prn_r18n.safetensors")).unwrap();
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/d2_paper_prn_r18n.safetensors");
+    std::fs::copy(&shipped, install.join("models/d2_paper_prn_r18n.safetensors")).unwrap();
     let o = run("with");
     ok(&o);
     let report = json(&elsewhere.join("with/report.json"));
     assert_eq!(
         report["weights"].as_str().unwrap(),
-        install.join("models/d2_synth_prn_r18n.safetensors").display().to_string()
+        install.join("models/d2_paper_prn_r18n.safetensors").display().to_string()
     );
 }

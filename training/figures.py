@@ -132,7 +132,7 @@ def main() -> int:
             matched = total = 0
             for sc in scenes:
                 out = args.work / "demo"
-                run([seg3d, "demo", "--scene", str(sc), "--out", str(out), "--force", *margs, *fargs])
+                run([seg3d, "demo", "--tabletop", "--scene", str(sc), "--out", str(out), "--force", *margs, *fargs])
                 rows = json.loads((out / "demo.json").read_text())["objects"]
                 for r in rows:
                     total += 1

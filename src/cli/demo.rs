@@ -1,12 +1,13 @@
 //! `seg3d demo`: synthetic scenes with known object sizes, run through the shipped model and
-//! lifted as `seg3d run` does, with the paper's Table 2 analogue printed (`--paper`: in the
-//! paper's own setting, beside the paper's figures).
+//! lifted as `seg3d run` does, with the paper's Table 2 analogue printed: by default in the
+//! paper's own setting, beside the paper's figures; `--tabletop` for the small tabletop scenes
+//! at 1-3 m.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::Args;
-use seg3d::demo::{ErrorSummary, ObjectRow};
+use seg3d::demo::{DetectionCounts, ErrorSummary, FalseDetection, ObjectRow, SceneScore};
 use seg3d::error::EXIT_OK;
 use seg3d::outputs::{self, CloudFormat, CloudOptions, DetectionRecord};
 use seg3d::pipeline::{Timings, ms};
@@ -25,10 +26,16 @@ pub struct DemoArgs {
     /// DIR/scenes/scene_IIII.
     #[arg(long, value_name = "DIR", default_value = "out/demo")]
     out: PathBuf,
-    /// The paper's setting: scenes of `seg3d synth --preset paper` (640x480, f = 525, 0.5-1.2 m,
-    /// book, bottle, cup and clock at the paper's sizes, Kinect-like noise), the shipped
-    /// d2_paper_prn_r18n model, and the paper's Table 2 printed beside seg3d's figures.
+    /// The tabletop scenes instead of the paper's setting: `seg3d synth` scenes at 320x240,
+    /// 1-3 m, 1..8 objects of five classes at random sizes, and the shipped d2_synth_prn_r18n
+    /// model. Without it (the default) the demo runs the paper's setting: scenes of
+    /// `seg3d synth --preset paper` (640x480, f = 525, 0.5-1.2 m, book, bottle, cup and clock
+    /// at the paper's sizes, Kinect-like noise), the shipped d2_paper_prn_r18n model, and the
+    /// paper's Table 2 printed beside seg3d's figures.
     #[arg(long)]
+    tabletop: bool,
+    /// The paper's setting (the default; kept so that scripts written for it still run).
+    #[arg(long, hide = true, conflicts_with = "tabletop")]
     paper: bool,
     /// Seed of the generated scenes (as `seg3d synth --seed`).
     #[arg(long, default_value_t = 7)]
@@ -36,22 +43,22 @@ pub struct DemoArgs {
     /// Index of the first generated scene in the seed's sequence (as `seg3d synth --first`).
     #[arg(long, default_value_t = 6, value_name = "I")]
     index: u64,
-    /// Scenes to run: I .. I+N (default 1; 10 with --paper). The first scene's outputs are
+    /// Scenes to run: I .. I+N (default 10; 1 with --tabletop). The first scene's outputs are
     /// written as `seg3d run` writes them; every scene's rows go to demo.json and the summary.
     #[arg(long, value_name = "N")]
     scenes: Option<u64>,
-    /// Image size of the generated scenes (default 320x240, at which the shipped model works;
-    /// 640x480 with --paper).
+    /// Image size of the generated scenes (default 640x480; 320x240 with --tabletop, at which
+    /// its model works).
     #[arg(long, value_name = "WxH", value_parser = parse_size)]
     size: Option<(u32, u32)>,
-    /// Objects per generated scene: MIN..MAX (inclusive) or N (default 1..8; 1..4 with --paper).
+    /// Objects per generated scene: MIN..MAX (inclusive) or N (default 1..4; 1..8 with --tabletop).
     #[arg(long, value_name = "MIN..MAX", value_parser = parse_count_range)]
     objects: Option<(u32, u32)>,
-    /// Camera-to-table distance range of the generated scenes, metres (default 1 3; 0.5 1.2
-    /// with --paper).
+    /// Camera-to-table distance range of the generated scenes, metres (default 0.5 1.2; 1 3
+    /// with --tabletop).
     #[arg(long, num_args = 2, value_names = ["MIN", "MAX"])]
     distance: Option<Vec<f64>>,
-    /// Object sizes of the generated scenes (default random; paper with --paper).
+    /// Object sizes of the generated scenes (default paper; random with --tabletop).
     #[arg(long, value_enum)]
     sizes: Option<SizesArg>,
     /// Generate the scenes without sensor noise (default: with `seg3d synth --noise`).
@@ -60,8 +67,8 @@ pub struct DemoArgs {
     /// Use this scene folder (as `seg3d synth` writes one) instead of generating a scene.
     #[arg(long, value_name = "DIR", conflicts_with_all = ["seed", "index", "scenes", "size", "objects", "distance", "sizes", "no_noise"])]
     scene: Option<PathBuf>,
-    /// Weights file (default: the shipped PointRend model d2_synth_prn_r18n.safetensors, or
-    /// d2_paper_prn_r18n.safetensors with --paper, found in $SEG3D_MODELS, next to the binary
+    /// Weights file (default: the shipped PointRend model d2_paper_prn_r18n.safetensors, or
+    /// d2_synth_prn_r18n.safetensors with --tabletop, found in $SEG3D_MODELS, next to the binary
     /// or in models/ of the source tree; the shipped plain Mask R-CNN is tv_synth_r18n.safetensors there).
     #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
@@ -92,12 +99,15 @@ struct SceneRows {
     index: u64,
     distance_m: f64,
     objects: Vec<ObjectRow>,
+    /// Detections matched to no object.
+    false_detections: Vec<FalseDetection>,
 }
 
 pub fn demo(a: DemoArgs) -> Result<i32> {
+    let paper = a.paper || !a.tabletop;
     let lift_config = a.depth_flags.lift_config()?;
     outputs::check_output_dir(&a.out, a.force)?;
-    let default_model = if a.paper { models::PAPER_MODEL } else { models::DEMO_MODEL };
+    let default_model = if paper { models::PAPER_MODEL } else { models::DEMO_MODEL };
     let weights = match (&a.weights, a.true_masks) {
         (Some(w), _) => {
             inputs::exists(w, "weights file")?;
@@ -106,7 +116,7 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
         (None, false) => models::find(default_model)?,
         (None, true) => PathBuf::from(default_model),
     };
-    let count = a.scenes.unwrap_or(if a.paper { 10 } else { 1 });
+    let count = a.scenes.unwrap_or(if paper { 10 } else { 1 });
     if count == 0 {
         return Err(Error::InvalidOption("`scenes` 0: run at least one scene".into()));
     }
@@ -114,17 +124,17 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
     let scene_dirs = match &a.scene {
         Some(dir) => vec![dir.clone()],
         None => {
-            let tabletop = !a.paper;
+            let tabletop = a.tabletop;
             let opts = seg3d::synth::SynthOptions {
                 out: a.out.join("scenes"),
                 seed: a.seed,
                 count,
                 first: a.index,
-                preset: if a.paper { Preset::Paper } else { Preset::Tabletop },
+                preset: if paper { Preset::Paper } else { Preset::Tabletop },
                 size: a.size.or(tabletop.then_some((320, 240))),
                 objects: a.objects.or(tabletop.then_some((1, 8))),
                 distance: a.distance.as_ref().map(|d| (d[0], d[1])).or(tabletop.then_some((1.0, 3.0))),
-                sizes: a.sizes.map(SizeMode::from).unwrap_or(if a.paper { SizeMode::Paper } else { SizeMode::Random }),
+                sizes: a.sizes.map(SizeMode::from).unwrap_or(if paper { SizeMode::Paper } else { SizeMode::Random }),
                 noise: !a.no_noise,
                 force: a.force,
                 ..Default::default()
@@ -189,7 +199,7 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
             written += 1;
             first_timings = timings;
         }
-        let rows = seg3d::demo::rows(&gt, &labels, &masks, &lifted);
+        let scored = seg3d::demo::score(&gt, &labels, &masks, &lifted);
         if scene_dirs.len() == 1 {
             let what = match &detections {
                 Some(d) => format!(
@@ -210,18 +220,24 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
                 gt.objects.len(),
                 gt.camera_pose.distance_m
             );
-            print!("{}", seg3d::demo::table(&rows));
+            print!("{}", seg3d::demo::table(&scored));
         } else {
-            let matched = rows.iter().filter(|r| r.instance.is_some()).count();
-            let s = ErrorSummary::of(&rows, |_| true);
+            let c = DetectionCounts::of([&scored]);
+            let s = ErrorSummary::of(&scored.objects, |_| true);
             println!(
-                "scene {} ({:.2} m): matched {matched} of {} objects{}",
+                "scene {} ({:.2} m): matched {} of {} objects, {} false detection{}{}",
                 scene_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
                 gt.camera_pose.distance_m,
-                rows.len(),
+                c.matched,
+                c.objects,
+                c.false_detections,
+                if c.false_detections == 1 { "" } else { "s" },
                 s.map(|s| format!(", median |W,H error| {:.1} mm ({:.2} px)", s.median_mm, s.median_px))
                     .unwrap_or_default()
             );
+            for f in &scored.false_detections {
+                print!("  {}", seg3d::demo::false_detection_line(f));
+            }
         }
         if k == 0 {
             first_detections = detections.as_deref().map(DetectionRecord::all);
@@ -231,7 +247,8 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
             seed: gt.seed,
             index: gt.index,
             distance_m: gt.camera_pose.distance_m,
-            objects: rows,
+            objects: scored.objects,
+            false_detections: scored.false_detections,
         });
     }
     let all: Vec<ObjectRow> = scenes.iter().flat_map(|s| s.objects.iter().cloned()).collect();
@@ -240,18 +257,22 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
     } else {
         weights.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
     };
+    let scores: Vec<SceneScore> = scenes
+        .iter()
+        .map(|s| SceneScore { objects: s.objects.clone(), false_detections: s.false_detections.clone() })
+        .collect();
+    let counts = DetectionCounts::of(&scores);
     if scenes.len() > 1 {
         println!(
-            "all {} scenes ({masks_what}, noise {}): matched {} of {} objects",
+            "all {} scenes ({masks_what}, noise {}): {}",
             scenes.len(),
             if a.no_noise { "off" } else { "on" },
-            all.iter().filter(|r| r.instance.is_some()).count(),
-            all.len()
+            counts.line()
         );
         print!("{}", ErrorSummary::line("unoccluded", ErrorSummary::of(&all, ObjectRow::unoccluded)));
         print!("{}", ErrorSummary::line("occluded or truncated", ErrorSummary::of(&all, |r| !r.unoccluded())));
     }
-    if a.paper {
+    if paper {
         println!("the paper's Table 2 beside seg3d's (unoccluded objects of {} scenes, {masks_what}):", scenes.len());
         print!("{}", seg3d::demo::paper_table(&all));
     }
@@ -269,6 +290,12 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
         unoccluded_share: f64,
         unoccluded: Option<ErrorSummary>,
         occluded: Option<ErrorSummary>,
+        /// Objects matched and detections matched to none, every scene together.
+        counts: DetectionCounts,
+        recall: Option<f64>,
+        precision: Option<f64>,
+        /// Every scene's false detections, in order.
+        false_detections: Vec<FalseDetection>,
         scenes: &'a [SceneRows],
         /// Every scene's rows, in order (the first scene's alone when there is one).
         objects: &'a [ObjectRow],
@@ -284,6 +311,10 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
         unoccluded_share: seg3d::demo::UNOCCLUDED_SHARE,
         unoccluded: ErrorSummary::of(&all, ObjectRow::unoccluded),
         occluded: ErrorSummary::of(&all, |r| !r.unoccluded()),
+        counts,
+        recall: counts.recall(),
+        precision: counts.precision(),
+        false_detections: scenes.iter().flat_map(|s| s.false_detections.iter().cloned()).collect(),
         scenes: &scenes,
         objects: &all,
     };

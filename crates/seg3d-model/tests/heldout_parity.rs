@@ -1,5 +1,5 @@
 //! The shipped models run by seg3d give PyTorch's detections on a held-out scene: the scene
-//! `seg3d demo` runs by default (seed 7, scene 6, 320x240, 1-3 m, noise; the training scenes are
+//! `seg3d demo --tabletop` runs (seed 7, scene 6, 320x240, 1-3 m, noise; the training scenes are
 //! seed 1000), regenerated here with seg3d-synth. The models are models/tv_synth_r18n.safetensors
 //! (torchvision Mask R-CNN, trained by training/train_maskrcnn.py) and
 //! models/d2_synth_prn_r18n.safetensors (detectron2 PointRend, trained by
@@ -7,7 +7,7 @@
 //! torchvision 0.29.2's output and the detectron2 reference's (tests/reference/detectron2_ref)
 //! for the same weights and image, written by training/heldout_fixture.py. The model of the
 //! paper's setting, models/d2_paper_prn_r18n.safetensors, is checked the same way on the scene
-//! `seg3d demo --paper` runs first (seed 7, scene 6 of `seg3d synth --preset paper --sizes
+//! `seg3d demo` runs first by default (seed 7, scene 6 of `seg3d synth --preset paper --sizes
 //! paper --noise`, 640x480; its training scenes are seeds 1000 and 1001 of that preset).
 //!
 //! Tolerances are those of the other parity tests (tests/torchvision_parity.rs): the same number
@@ -19,7 +19,7 @@ use seg3d_synth::{NoiseConfig, SceneConfig, SizeMode, SynthConfig};
 use seg3d_testkit::parity::matches_reference;
 use seg3d_testkit::{Fixture, device};
 
-/// The demo's default scene, as `seg3d demo` generates it (`seg3d synth --seed 7 --first 6
+/// The tabletop demo's scene, as `seg3d demo --tabletop` generates it (`seg3d synth --seed 7 --first 6
 /// --size 320x240 --distance 1 3 --noise`).
 fn heldout_scene() -> (usize, usize, Vec<u8>) {
     let scene = SceneConfig { width: 320, height: 240, distance_m: [1.0, 3.0], ..SceneConfig::default() };
