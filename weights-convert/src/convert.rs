@@ -131,7 +131,9 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, ConvertError> {
         return pkl::read(&data);
     }
     let hint = if data.len() > 8 && data[8] == b'{' {
-        "; it looks like a safetensors file, which needs no conversion if it has seg3d_config metadata".to_string()
+        "; it looks like a safetensors file, which needs no conversion if it has seg3d_config metadata \
+         (add_digests records its digests)"
+            .to_string()
     } else if data.is_empty() {
         "; the file is empty".to_string()
     } else {

@@ -344,10 +344,13 @@ fn malicious_pickles_are_refused_by_name() {
 
 #[test]
 fn not_a_checkpoint() {
-    let msg = failure(&seg3d_testkit::fixture_path("tv_r18n.safetensors"), &[]);
-    assert!(msg.contains("not a checkpoint") && msg.contains("safetensors"), "{msg}");
     let msg = failure(&seg3d_testkit::fixture_path("synthetic.png"), &[]);
     assert!(msg.contains("not a checkpoint"), "{msg}");
+    // The binary adds digests to a safetensors input (tests/add_digests.rs); the library's
+    // checkpoint reader refuses one and says what it is.
+    let err = weights_convert::read_checkpoint(&seg3d_testkit::fixture_path("tv_r18n.safetensors")).err().unwrap();
+    let msg = err.to_string();
+    assert!(msg.contains("not a checkpoint") && msg.contains("safetensors") && msg.contains("add_digests"), "{msg}");
 }
 
 #[test]

@@ -1,11 +1,13 @@
 //! Weights files: the full-size preset expects exactly torchvision's state dict, broken files
 //! fail with errors that name the tensor, and f16 / bf16 storage loads.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 
 use safetensors::SafeTensors;
 use safetensors::tensor::TensorView;
-use seg3d_model::{MaskRcnn, ModelConfig, ModelError, WeightFile};
+use seg3d_model::{
+    DIGEST_METADATA_KEY, MaskRcnn, ModelConfig, ModelError, WeightFile, digests_json, metadata_digest_name,
+};
 use seg3d_testkit::device;
 use seg3d_testkit::parity::low_precision_matches;
 
@@ -58,7 +60,9 @@ fn detectron2_pointrend_preset_expects_exactly_its_311_tensors() {
     assert_eq!(config.class_names, strings(&json["class_names"]));
 }
 
-/// Rewrites the r18n fixture weights through `edit` into a temporary file.
+/// Rewrites the r18n fixture weights through `edit` into a temporary file, recording the
+/// digests of the edited tensors as a writer would: the loader's own checks (names, shapes,
+/// finite values) are then what refuse it, not the digest check.
 fn edited_weights(edit: impl Fn(&mut Vec<(String, Vec<usize>, Vec<u8>)>)) -> tempfile::NamedTempFile {
     let bytes = std::fs::read(seg3d_testkit::fixture_path("tv_r18n.safetensors")).unwrap();
     let (_, meta) = SafeTensors::read_metadata(&bytes).unwrap();
@@ -71,7 +75,15 @@ fn edited_weights(edit: impl Fn(&mut Vec<(String, Vec<usize>, Vec<u8>)>)) -> tem
         .iter()
         .map(|(n, s, d)| (n.clone(), TensorView::new(safetensors::Dtype::F32, s.clone(), d).unwrap()))
         .collect();
-    let out = safetensors::serialize(views, meta.metadata().clone()).unwrap();
+    let mut metadata: HashMap<String, String> = meta.metadata().clone().unwrap_or_default();
+    metadata.remove(DIGEST_METADATA_KEY);
+    let digested: Vec<(String, &[u8])> = tensors
+        .iter()
+        .map(|(n, _, d)| (n.clone(), d.as_slice()))
+        .chain(metadata.iter().map(|(k, v)| (metadata_digest_name(k), v.as_bytes())))
+        .collect();
+    metadata.insert(DIGEST_METADATA_KEY.to_string(), digests_json(digested.iter().map(|(n, b)| (n.as_str(), *b))));
+    let out = safetensors::serialize(views, Some(metadata)).unwrap();
     let file = tempfile::NamedTempFile::new().unwrap();
     std::fs::write(file.path(), out).unwrap();
     file
