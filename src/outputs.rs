@@ -272,9 +272,15 @@ pub struct FrameRecord {
     pub detections3d_file: String,
 }
 
-/// The files of one instance: `object_XX_<class>.<ext>`.
+/// The file of one instance in the camera frame: `object_XX_<class>.<ext>` (the name
+/// `write_clouds` gives it: both go through [`instance_stem`] and `in_frame`).
 pub fn instance_file_name(index: usize, class_name: &str, format: CloudFormat) -> String {
-    format!("object_{index:02}_{}.{}", file_safe(class_name), format.extension())
+    in_frame(&instance_stem(index, class_name), None, format.extension())
+}
+
+/// `object_XX_<class>`: an instance's file name before its frame and extension.
+fn instance_stem(index: usize, class_name: &str) -> String {
+    format!("object_{index:02}_{}", file_safe(class_name))
 }
 
 /// `stem.<ext>` in the camera frame, `stem.<frame>.<ext>` in another.
@@ -328,8 +334,7 @@ fn write_clouds(
     let ext = opts.cloud.format.extension();
     let mut files = Vec::new();
     for (inst, cloud) in lifted.instances.iter().zip(&clouds) {
-        let stem = format!("object_{:02}_{}", inst.index, file_safe(&inst.class_name));
-        let name = in_frame(&stem, frame, ext);
+        let name = in_frame(&instance_stem(inst.index, &inst.class_name), frame, ext);
         write_cloud(&dir.join(&name), cloud, opts.cloud, frame_id)?;
         written.push(dir.join(&name));
         files.push(name);
