@@ -58,29 +58,6 @@ pub fn scene_dir_name(index: u64) -> String {
     format!("scene_{index:04}")
 }
 
-/// Parses `WxH`, e.g. `640x480`.
-pub fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
-    let bad = || format!("`{s}` is not an image size; write WxH, e.g. 640x480");
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
-    let (w, h) = (w.trim().parse::<u32>().map_err(|_| bad())?, h.trim().parse::<u32>().map_err(|_| bad())?);
-    Ok((w, h))
-}
-
-/// Parses `MIN..MAX` (inclusive) or a single `N`.
-pub fn parse_count_range(s: &str) -> std::result::Result<(u32, u32), String> {
-    let bad = || format!("`{s}` is not an object count; write MIN..MAX (e.g. 1..8) or N");
-    match s.split_once("..") {
-        Some((a, b)) => {
-            let b = b.strip_prefix('=').unwrap_or(b);
-            Ok((a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?))
-        }
-        None => {
-            let n = s.trim().parse().map_err(|_| bad())?;
-            Ok((n, n))
-        }
-    }
-}
-
 impl SynthOptions {
     /// The generator configuration, or a usage error naming the option at fault.
     pub fn config(&self) -> Result<SynthConfig> {

@@ -11,12 +11,12 @@ use seg3d::demo::{DetectionCounts, ErrorSummary, FalseDetection, ObjectRow, Scen
 use seg3d::error::EXIT_OK;
 use seg3d::outputs::{self, CloudFormat, CloudOptions, DetectionRecord};
 use seg3d::pipeline::{Timings, ms};
-use seg3d::synth::{Preset, parse_count_range, parse_size};
+use seg3d::synth::Preset;
 use seg3d::{Backend, Error, Pipeline, Result, inputs, models};
 use seg3d_lift::{LiftedFrame, OutlierFilter, lift_frame};
 use seg3d_synth::SizeMode;
 
-use super::flags::{DepthFlags, DetectorFlags, ModelFlags, parse_backend};
+use super::flags::{DepthFlags, DetectorFlags, ModelFlags, parse_backend, parse_count_range, parse_size};
 use super::output::{print_timings, process_frame, write_frame};
 use super::synth::SizesArg;
 

@@ -169,6 +169,29 @@ pub enum FormatArg {
     Pcd,
 }
 
+/// Parses `WxH`, e.g. `640x480`.
+pub fn parse_size(s: &str) -> std::result::Result<(u32, u32), String> {
+    let bad = || format!("`{s}` is not an image size; write WxH, e.g. 640x480");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h) = (w.trim().parse::<u32>().map_err(|_| bad())?, h.trim().parse::<u32>().map_err(|_| bad())?);
+    Ok((w, h))
+}
+
+/// Parses `MIN..MAX` (inclusive) or a single `N`.
+pub fn parse_count_range(s: &str) -> std::result::Result<(u32, u32), String> {
+    let bad = || format!("`{s}` is not an object count; write MIN..MAX (e.g. 1..8) or N");
+    match s.split_once("..") {
+        Some((a, b)) => {
+            let b = b.strip_prefix('=').unwrap_or(b);
+            Ok((a.trim().parse().map_err(|_| bad())?, b.trim().parse().map_err(|_| bad())?))
+        }
+        None => {
+            let n = s.trim().parse().map_err(|_| bad())?;
+            Ok((n, n))
+        }
+    }
+}
+
 pub fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
     s.parse()
 }
@@ -253,5 +276,22 @@ impl ModelFlags {
         }
         eprintln!("loaded {} on {} in {:.0} ms", self.weights.display(), self.detector.backend, ms(t0));
         Ok(model)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_and_count_ranges_parse_or_say_how_to_write_them() {
+        assert_eq!(parse_size("640x480"), Ok((640, 480)));
+        assert_eq!(parse_size(" 320 X 240 "), Ok((320, 240)));
+        assert!(parse_size("640").unwrap_err().contains("write WxH, e.g. 640x480"));
+        assert!(parse_size("ax480").unwrap_err().contains("`ax480` is not an image size"));
+        assert_eq!(parse_count_range("1..8"), Ok((1, 8)));
+        assert_eq!(parse_count_range("2..=4"), Ok((2, 4)));
+        assert_eq!(parse_count_range("3"), Ok((3, 3)));
+        assert!(parse_count_range("1-8").unwrap_err().contains("write MIN..MAX (e.g. 1..8) or N"));
     }
 }

@@ -4,8 +4,10 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 use seg3d::Result;
-use seg3d::synth::{Preset, SynthOptions, parse_count_range, parse_size};
+use seg3d::synth::{Preset, SynthOptions};
 use seg3d_synth::SizeMode;
+
+use super::flags::{parse_count_range, parse_size};
 
 #[derive(Args)]
 pub struct SynthArgs {
