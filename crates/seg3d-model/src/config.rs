@@ -6,6 +6,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{ModelError, Result};
 
+/// How many levels the FPN outputs (p2..p6; their names and strides are the backbone's
+/// `PYRAMID_LEVELS`, whose length is this): the config has one anchor size per level. Here
+/// rather than in the backbone so that the config, which every module reads, reads none of them.
+pub const PYRAMID_LEVEL_COUNT: usize = 5;
+
 /// The safetensors metadata key that holds the JSON config.
 pub const CONFIG_METADATA_KEY: &str = "seg3d_config";
 
@@ -267,7 +272,7 @@ impl ModelConfig {
                 expected_names
             ));
         }
-        let levels = crate::backbone::PYRAMID_LEVELS.len();
+        let levels = PYRAMID_LEVEL_COUNT;
         if self.anchors.sizes.len() != levels {
             return err(format!(
                 "anchors.sizes needs one size per pyramid level ({levels}: p2..p6), found {}",

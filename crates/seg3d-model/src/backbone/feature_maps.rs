@@ -7,11 +7,13 @@ use std::sync::OnceLock;
 
 use burn::tensor::Tensor;
 
+use crate::config::PYRAMID_LEVEL_COUNT;
 use crate::layers::host_sampling::{HostWindow, on_host};
 
 /// The pyramid levels the FPN outputs, with their strides (`p6` is the max-pool level above
 /// `p5`).
-pub const PYRAMID_LEVELS: [(&str, usize); 5] = [("p2", 4), ("p3", 8), ("p4", 16), ("p5", 32), ("p6", 64)];
+pub const PYRAMID_LEVELS: [(&str, usize); PYRAMID_LEVEL_COUNT] =
+    [("p2", 4), ("p3", 8), ("p4", 16), ("p5", 32), ("p6", 64)];
 
 /// The ResNet stages the FPN reads, with their strides.
 pub const BODY_STAGES: [(&str, usize); 4] = [("res2", 4), ("res3", 8), ("res4", 16), ("res5", 32)];
