@@ -43,6 +43,7 @@ pub mod classes;
 pub mod disparity;
 pub mod error;
 pub mod ground_truth;
+mod layout;
 pub mod math;
 pub mod noise;
 pub mod render;
