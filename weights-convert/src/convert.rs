@@ -17,6 +17,7 @@ use crate::checkpoint::{Checkpoint, SourceFormat};
 use crate::error::{ConvertError, Mismatch, ShapeMismatch};
 use crate::presets::{self, Preset};
 use crate::sealed::sealed_bytes;
+use crate::temp_file::TempFile;
 use crate::tensor::{OutDtype, RawTensor};
 use crate::{pkl, pth, zip};
 
@@ -143,29 +144,6 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, ConvertError> {
 }
 
 /// Deletes the temporary file unless the conversion got as far as renaming it.
-/// A file being written next to its destination, removed unless `keep` is set (after the
-/// rename that puts it in place).
-pub(crate) struct TempFile {
-    pub(crate) path: PathBuf,
-    pub(crate) keep: bool,
-}
-
-impl TempFile {
-    /// A temporary name in `output`'s folder (so that the final rename stays on one file system).
-    pub(crate) fn next_to(output: &Path) -> TempFile {
-        let name = output.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        TempFile { path: output.with_file_name(format!(".{name}.{}.partial", std::process::id())), keep: false }
-    }
-}
-
-impl Drop for TempFile {
-    fn drop(&mut self) {
-        if !self.keep {
-            let _ = fs::remove_file(&self.path);
-        }
-    }
-}
-
 /// The config as JSON with sorted keys (as `docs/model-config.md` describes the metadata).
 fn config_json(config: &ModelConfig) -> String {
     let value = serde_json::to_value(config).expect("a ModelConfig always serialises");

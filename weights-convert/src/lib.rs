@@ -13,6 +13,7 @@ pub mod pkl;
 pub mod presets;
 pub mod pth;
 pub mod sealed;
+mod temp_file;
 pub mod tensor;
 pub mod zip;
 

@@ -22,6 +22,7 @@ use safetensors::SafeTensors;
 use seg3d_model::{DIGEST_METADATA_KEY, DigestStatus, WeightFile, digests_json, metadata_digest_name};
 
 use crate::error::ConvertError;
+use crate::temp_file::TempFile;
 
 /// The bytes of `file` (a safetensors file) with `metadata` as its metadata plus the digests
 /// of every tensor and of every metadata string. A digest entry already in `metadata` is
@@ -156,7 +157,7 @@ pub fn add_digests(req: &SealRequest) -> Result<SealSummary, ConvertError> {
         header.metadata().clone().unwrap_or_default().into_iter().filter(|(k, _)| k != DIGEST_METADATA_KEY).collect();
     let sealed = sealed_bytes(&bytes, &metadata)?;
 
-    let mut temp = crate::convert::TempFile::next_to(&req.output);
+    let mut temp = TempFile::next_to(&req.output);
     let mut file = fs::OpenOptions::new().write(true).create_new(true).open(&temp.path).map_err(io(&temp.path))?;
     file.write_all(&sealed).map_err(io(&temp.path))?;
     file.sync_all().map_err(io(&temp.path))?;
