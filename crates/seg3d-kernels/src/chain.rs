@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use crate::PackedConv2d;
 use crate::error::{KernelError, Result};
 use crate::gemm::{BLOCK_ROWS, BlockEpilogue, BlockOp};
-use crate::spec::check_len;
+use crate::spec_check::check_len;
 use crate::threading::block_size;
 
 /// A maker of rows: `fill(first, buf)` writes the `buf.len() / width` rows from row `first` on

@@ -8,7 +8,8 @@ use crate::error::{KernelError, Result};
 use crate::im2col;
 use crate::isa::{Isa, Machine};
 use crate::packed::{AlignedBuf, PackedMatrix, padded_bias};
-use crate::spec::{Algorithm, ConvSpec, Epilogue, check_len, checked_product};
+use crate::spec::{Algorithm, ConvSpec, Epilogue};
+use crate::spec_check::{check_len, checked_product};
 use crate::threading::{SharedMut, filled_vec};
 use crate::winograd;
 

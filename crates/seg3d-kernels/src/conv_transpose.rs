@@ -9,7 +9,8 @@ use crate::error::{KernelError, Result};
 use crate::gemm::{BLOCK_ROWS, BlockEpilogue, BlockOp};
 use crate::isa::{Isa, Machine};
 use crate::packed::{AlignedBuf, PackedMatrix, padded_bias};
-use crate::spec::{Epilogue, check_len, checked_product};
+use crate::spec::Epilogue;
+use crate::spec_check::{check_len, checked_product};
 use crate::threading::{Shared, SharedMut, block_size, filled_vec};
 
 /// Shape of a transposed conv with kernel = stride and no padding.

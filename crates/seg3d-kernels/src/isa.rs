@@ -9,7 +9,6 @@
 use pulp::Simd;
 use pulp::x86::{V3, V3_512b, V4};
 
-use crate::error::{KernelError, Result};
 use crate::microkernel::Kernel;
 
 /// An instruction set, with the register tile its GEMM micro-kernel uses.
@@ -45,18 +44,6 @@ impl Isa {
         }
     }
 
-    /// The set named by `SEG3D_CPU_ISA` (checked against this CPU), or [`Isa::detect`] when unset.
-    pub fn from_env() -> Result<Isa> {
-        match std::env::var(ISA_ENV_VAR) {
-            Err(_) => Ok(Isa::detect()),
-            Ok(value) => {
-                let isa = Isa::parse(&value).ok_or(KernelError::UnknownIsa { value })?;
-                isa.check()?;
-                Ok(isa)
-            }
-        }
-    }
-
     /// Parses `avx512`, `avx2`, `avx2-lanes16` or `scalar` (ASCII case ignored).
     pub fn parse(name: &str) -> Option<Isa> {
         match name.trim().to_ascii_lowercase().as_str() {
@@ -71,11 +58,6 @@ impl Isa {
     /// Whether this CPU runs the set.
     pub fn is_available(self) -> bool {
         Machine::new(self).is_some()
-    }
-
-    /// `Ok` if this CPU runs the set, else [`KernelError::IsaUnavailable`].
-    pub fn check(self) -> Result<()> {
-        Machine::new(self).map(|_| ()).ok_or(KernelError::IsaUnavailable { isa: self })
     }
 
     /// The sets this CPU runs, best first.

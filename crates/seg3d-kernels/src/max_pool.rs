@@ -10,7 +10,7 @@ use std::mem::MaybeUninit;
 use rayon::prelude::*;
 
 use crate::error::{KernelError, Result};
-use crate::spec::{check_len, checked_product};
+use crate::spec_check::{check_len, checked_product};
 use crate::threading::filled_vec;
 
 /// The window: `kernel x kernel`, moved by `stride`, the input padded by `padding` on each side.

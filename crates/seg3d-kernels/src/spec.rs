@@ -1,7 +1,5 @@
 //! What a convolution is: its shape, the algorithm that runs it, and the fused epilogue.
 
-use crate::error::{KernelError, Result};
-
 /// Shape and placement of a square 2D convolution (dilation 1, groups 1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ConvSpec {
@@ -26,32 +24,6 @@ impl ConvSpec {
     /// `[C_out, C_in, k, k]`: the shape of the OIHW weights (PyTorch's layout).
     pub fn weight_shape(&self) -> [usize; 4] {
         [self.out_channels, self.in_channels, self.kernel, self.kernel]
-    }
-
-    /// Checks that every field is in range.
-    pub fn validate(&self) -> Result<()> {
-        let positive = [
-            ("in_channels", self.in_channels),
-            ("out_channels", self.out_channels),
-            ("kernel", self.kernel),
-            ("stride", self.stride),
-        ];
-        for (field, value) in positive {
-            if value == 0 {
-                return Err(KernelError::InvalidSpec { field, value, reason: "must be at least 1" });
-            }
-        }
-        Ok(())
-    }
-
-    /// Output `[height, width]` for an input of `[height, width]`:
-    /// `(h + 2p - k) / s + 1`, or [`KernelError::InputTooSmall`] when that would be empty.
-    pub fn output_hw(&self, [h, w]: [usize; 2]) -> Result<[usize; 2]> {
-        let side = |n: usize| (n + 2 * self.padding).checked_sub(self.kernel).map(|d| d / self.stride + 1);
-        match (side(h), side(w)) {
-            (Some(ho), Some(wo)) => Ok([ho, wo]),
-            _ => Err(KernelError::InputTooSmall { height: h, width: w, kernel: self.kernel, padding: self.padding }),
-        }
     }
 
     /// Multiply-adds of one output pixel: `k * k * C_in * C_out`.
@@ -85,16 +57,6 @@ impl Algorithm {
             Algorithm::Im2col
         }
     }
-
-    /// Checks that the algorithm can run `spec`.
-    pub fn check(self, spec: &ConvSpec) -> Result<()> {
-        let reason = match self {
-            Algorithm::Gemm1x1 if spec.kernel != 1 || spec.padding != 0 => "it needs kernel 1 and padding 0",
-            Algorithm::Winograd4x4 if spec.kernel != 3 || spec.stride != 1 => "it needs kernel 3 and stride 1",
-            _ => return Ok(()),
-        };
-        Err(KernelError::AlgorithmUnsupported { algorithm: self, spec: *spec, reason })
-    }
 }
 
 /// What the kernel does to each output value after the convolution sum, in this order:
@@ -123,19 +85,4 @@ impl<'a> Epilogue<'a> {
     pub fn residual_relu(residual: &'a [f32]) -> Self {
         Epilogue { residual: Some(residual), relu: true }
     }
-}
-
-/// `a * b * ...` or [`KernelError::SizeOverflow`].
-pub(crate) fn checked_product(what: &'static str, factors: &[usize]) -> Result<usize> {
-    factors.iter().try_fold(1usize, |acc, &f| acc.checked_mul(f)).ok_or(KernelError::SizeOverflow { what })
-}
-
-/// `Ok` if `got == expected`, else [`KernelError::BufferLength`] with the layout described.
-pub(crate) fn check_len(
-    buffer: &'static str,
-    got: usize,
-    expected: usize,
-    layout: impl FnOnce() -> String,
-) -> Result<()> {
-    if got == expected { Ok(()) } else { Err(KernelError::BufferLength { buffer, got, expected, layout: layout() }) }
 }
