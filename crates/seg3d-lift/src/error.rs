@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
-use crate::rle::RleError;
-use crate::transform::TransformError;
+use crate::rle_error::RleError;
+use crate::transform_error::TransformError;
 
 /// Everything that can go wrong while reading inputs, lifting a frame or
 /// writing outputs. Each message names the thing at fault and how to fix it.

@@ -114,6 +114,7 @@ mod poses;
 mod probability;
 mod report;
 mod rle;
+mod rle_error;
 mod scene_ply;
 mod shape_hint;
 mod size_config;
@@ -122,6 +123,7 @@ mod support_plane;
 mod surface_continuity;
 mod surface_depth;
 mod transform;
+mod transform_error;
 mod viewer;
 mod visibility;
 
@@ -159,13 +161,15 @@ pub use poses::{
 };
 pub use probability::ProbabilityMap;
 pub use report::{BackgroundReport, FrameReport, InstanceReport};
-pub use rle::{CocoRle, RleError, decode_counts, encode_counts};
+pub use rle::{CocoRle, decode_counts, encode_counts};
+pub use rle_error::RleError;
 pub use scene_ply::{ScenePart, write_scene_ply};
 pub use shape_hint::ShapeHint;
 pub use size_config::SizeConfig;
 pub use size_error::SizeError;
 pub use support_plane::{SupportPlane, fit_support_plane};
-pub use transform::{QUATERNION_NORM_TOLERANCE, ROTATION_TOLERANCE, RigidTransform, TransformError};
+pub use transform::RigidTransform;
+pub use transform_error::{QUATERNION_NORM_TOLERANCE, ROTATION_TOLERANCE, TransformError};
 pub use viewer::{
     InitialView, ViewPoint, ViewerObject, ViewerOptions, ViewerScene, ViewerSummary, viewer_library_bytes,
     write_viewer_html,

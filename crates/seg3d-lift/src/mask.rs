@@ -125,3 +125,12 @@ pub struct Instance {
     /// (carried into the report unchanged).
     pub bbox: Option<[f32; 4]>,
 }
+
+/// Here rather than in `probability.rs`, so that the map does not depend on the mask that
+/// carries it.
+impl ProbabilityMap {
+    /// The binary mask `p >= 0.5`, carrying this map (see [`Mask::from_probability`]).
+    pub fn to_mask(self) -> Mask {
+        Mask::from_probability(self)
+    }
+}

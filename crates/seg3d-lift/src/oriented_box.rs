@@ -4,7 +4,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::measure::Obb;
-use crate::transform::{RigidTransform, TransformError};
+use crate::transform::RigidTransform;
+use crate::transform_error::TransformError;
 
 /// A box with a centre, an orientation and a size along its own axes: the
 /// box occupies `pose.apply_point(s)` for every `s` with `|s_i| <= size_i / 2`.

@@ -2,7 +2,6 @@
 //! once its mask is pasted into the image, before it is thresholded.
 
 use crate::error::{LiftError, Result};
-use crate::mask::Mask;
 
 /// A mask probability map over the whole image, row-major, every value in
 /// `[0, 1]`. The object's outline is its 0.5 iso-contour (see
@@ -66,11 +65,6 @@ impl ProbabilityMap {
     /// All values, row-major.
     pub fn as_slice(&self) -> &[f32] {
         &self.data
-    }
-
-    /// The binary mask `p >= 0.5`, carrying this map (see [`Mask::from_probability`]).
-    pub fn to_mask(self) -> Mask {
-        Mask::from_probability(self)
     }
 }
 
