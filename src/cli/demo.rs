@@ -98,9 +98,9 @@ struct SceneRows {
     seed: u64,
     index: u64,
     distance_m: f64,
-    objects: Vec<ObjectRow>,
-    /// Detections matched to no object.
-    false_detections: Vec<FalseDetection>,
+    /// Its objects' rows and its false detections.
+    #[serde(flatten)]
+    score: SceneScore,
 }
 
 pub fn demo(a: DemoArgs) -> Result<i32> {
@@ -247,21 +247,16 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
             seed: gt.seed,
             index: gt.index,
             distance_m: gt.camera_pose.distance_m,
-            objects: scored.objects,
-            false_detections: scored.false_detections,
+            score: scored,
         });
     }
-    let all: Vec<ObjectRow> = scenes.iter().flat_map(|s| s.objects.iter().cloned()).collect();
+    let all: Vec<ObjectRow> = scenes.iter().flat_map(|s| s.score.objects.iter().cloned()).collect();
     let masks_what = if a.true_masks {
         "true masks".to_string()
     } else {
         weights.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
     };
-    let scores: Vec<SceneScore> = scenes
-        .iter()
-        .map(|s| SceneScore { objects: s.objects.clone(), false_detections: s.false_detections.clone() })
-        .collect();
-    let counts = DetectionCounts::of(&scores);
+    let counts = DetectionCounts::of(scenes.iter().map(|s| &s.score));
     if scenes.len() > 1 {
         println!(
             "all {} scenes ({masks_what}, noise {}): {}",
@@ -314,7 +309,7 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
         counts,
         recall: counts.recall(),
         precision: counts.precision(),
-        false_detections: scenes.iter().flat_map(|s| s.false_detections.iter().cloned()).collect(),
+        false_detections: scenes.iter().flat_map(|s| s.score.false_detections.iter().cloned()).collect(),
         scenes: &scenes,
         objects: &all,
     };

@@ -136,6 +136,7 @@ impl WeightFile {
     /// stage outputs of the test fixtures hold some) have no value to check.
     pub fn verify(&self) -> Result<DigestStatus> {
         let status = self.verify_digests()?;
+        let st = self.parse()?;
         let loader = WeightLoader { source: Source::File(self.parse()?), used: RefCell::new(BTreeSet::new()) };
         for t in self.tensor_infos()? {
             match t.dtype.as_str() {
@@ -143,7 +144,6 @@ impl WeightFile {
                     loader.root().host(&t.name, &t.shape)?;
                 }
                 "F64" => {
-                    let st = self.parse()?;
                     let view = st
                         .tensor(&t.name)
                         .map_err(|e| ModelError::WeightsFormat { path: self.path.clone(), reason: e.to_string() })?;
