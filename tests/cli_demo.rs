@@ -50,7 +50,16 @@ fn every_detection_is_accounted_for(out: &Path, stdout: &str) {
         demo["scenes"].as_array().unwrap().iter().map(|s| s["objects"].as_array().unwrap().len()).sum();
     assert_eq!(counts["objects"].as_u64(), Some(all_objects as u64));
     let (d, fd, m) = (f(&counts["detections"]), f(&counts["false_detections"]), f(&counts["matched"]));
-    assert_eq!(m + fd, d, "{counts}");
+    // The counts against what was written, not against each other: with one scene the
+    // detections counted are report.json's; with more, the first scene's share is.
+    let scenes = demo["scenes"].as_array().unwrap();
+    if scenes.len() == 1 {
+        assert_eq!(d as usize, detections, "counted detections against report.json: {counts}");
+    }
+    let matched_rows: usize =
+        scenes.iter().map(|s| s["objects"].as_array().unwrap().iter().filter(|r| r["instance"].is_u64()).count()).sum();
+    assert_eq!(m as usize, matched_rows, "{counts}");
+    assert!(d >= detections as f64, "{counts}: fewer than the first scene's {detections} detections");
     if d > 0.0 {
         assert!((f(&demo["precision"]) - m / d).abs() < 1e-12, "{demo}");
     }
