@@ -148,7 +148,7 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-fn tum_rgbd() -> (seg3d::Frame, seg3d_lift::Camera) {
+fn tum_rgbd() -> (seg3d::Frame, seg3d_core::Camera) {
     let dir = support::tum_desk_dir();
     let camera = seg3d::inputs::read_camera(&dir.join("camera.json")).unwrap();
     let frame = seg3d::inputs::read_frame(&dir.join("color.png"), &dir.join("depth.png"), &camera, None).unwrap();

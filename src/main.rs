@@ -6,8 +6,8 @@ mod cli;
 
 use std::process::ExitCode;
 
+use crate::cli::exit_codes::EXIT_OK;
 use clap::{Parser, Subcommand};
-use seg3d::error::EXIT_OK;
 
 #[derive(Parser)]
 #[command(
@@ -72,10 +72,10 @@ fn main() -> ExitCode {
         Command::Demo(a) => cli::demo::demo(a),
     };
     match outcome {
-        Ok(code) => ExitCode::from(code as u8),
+        Ok(code) => ExitCode::from(code),
         Err(e) => {
             eprintln!("seg3d: error: {}", cli::errors::describe(&e));
-            ExitCode::from(e.exit_code() as u8)
+            ExitCode::from(cli::exit_codes::exit_code(&e))
         }
     }
 }

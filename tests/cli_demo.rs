@@ -3,7 +3,7 @@
 //! `detections3d.json` and the viewer's labels (read in headless Chromium); and every
 //! detection accounted for: matched to an object, or listed and counted as false.
 
-#[path = "../crates/seg3d-lift/tests/browser/mod.rs"]
+#[path = "../crates/seg3d-viewer/tests/browser/mod.rs"]
 #[allow(dead_code)] // the viewer's own test clicks and takes screenshots; this one reads the labels
 mod browser;
 #[path = "common/cli.rs"]

@@ -10,7 +10,7 @@ mod cli;
 use std::path::{Path, PathBuf};
 
 use cli::{fails_with, json, ok, s, seg3d, text};
-use seg3d_lift::{CocoRle, Mask, RigidTransform};
+use seg3d_core::{CocoRle, RigidTransform};
 use serde_json::Value;
 
 /// The shipped synthetic-scene model.
@@ -128,7 +128,7 @@ fn run_on_several_frames_writes_masks_scene_boxes_and_one_results_file_that_eval
             assert_eq!(r.bbox.unwrap(), xywh, "detection {i}: box as x, y, w, h");
             // The mask PNG decodes to the same mask.
             let class = d["class_name"].as_str().unwrap();
-            let png = Mask::from_png(dir.join(format!("mask_{i:02}_{class}.png"))).unwrap();
+            let png = seg3d_io::read_mask_png(dir.join(format!("mask_{i:02}_{class}.png"))).unwrap();
             assert_eq!(png, m.decode(), "mask_{i:02}_{class}.png");
             masks.push(m.decode());
         }

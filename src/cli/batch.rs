@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use seg3d::error::{EXIT_OK, EXIT_SOME_FRAMES_FAILED};
+use crate::cli::exit_codes::{EXIT_OK, EXIT_SOME_FRAMES_FAILED};
 use seg3d::{Error, Result, outputs};
 
 use super::errors::describe;
@@ -21,7 +21,7 @@ pub fn for_each(
     out: &Path,
     mut step: impl FnMut(usize) -> Result<String>,
     finish: impl FnOnce() -> Result<()>,
-) -> Result<i32> {
+) -> Result<u8> {
     let n = names.len();
     let mut failed: Vec<(String, Error)> = Vec::new();
     let start = Instant::now();

@@ -6,9 +6,9 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use crate::cli::exit_codes::EXIT_OK;
 use clap::Args;
 use seg3d::demo::{DetectionCounts, ErrorSummary, FalseDetection, ObjectRow, SceneScore};
-use seg3d::error::EXIT_OK;
 use seg3d::outputs::{self, CloudFormat, CloudOptions, DetectionRecord};
 use seg3d::pipeline::{Timings, ms};
 use seg3d::synth::Preset;
@@ -103,7 +103,7 @@ struct SceneRows {
     score: SceneScore,
 }
 
-pub fn demo(a: DemoArgs) -> Result<i32> {
+pub fn demo(a: DemoArgs) -> Result<u8> {
     let paper = a.paper || !a.tabletop;
     let lift_config = a.depth_flags.lift_config()?;
     outputs::check_output_dir(&a.out, a.force)?;
@@ -118,7 +118,7 @@ pub fn demo(a: DemoArgs) -> Result<i32> {
     };
     let count = a.scenes.unwrap_or(if paper { 10 } else { 1 });
     if count == 0 {
-        return Err(Error::InvalidOption("`scenes` 0: run at least one scene".into()));
+        return Err(Error::invalid_option("`scenes` 0: run at least one scene"));
     }
     outputs::prepare_dir(&a.out, a.force)?;
     let scene_dirs = match &a.scene {

@@ -5,13 +5,14 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::cli::exit_codes::EXIT_OK;
 use clap::Args;
 use seg3d::categories::Categories;
-use seg3d::error::EXIT_OK;
 use seg3d::outputs::{self, DetectionRecord};
 use seg3d::pipeline::{instances_of, ms};
 use seg3d::{Frame, Pipeline, Result, inputs, render};
-use seg3d_lift::{Camera, ColorImage, DepthImage, LiftConfig};
+use seg3d_core::{Camera, DepthImage};
+use seg3d_lift::LiftConfig;
 use seg3d_model::Detection;
 
 use super::batch;
@@ -52,7 +53,7 @@ struct DetectReport {
 /// Reads a colour image as a frame without depth.
 fn read_image(path: &Path) -> Result<Frame> {
     inputs::exists(path, "colour image")?;
-    let color = ColorImage::from_file(path)?;
+    let color = seg3d_io::read_color(path)?;
     let (w, h) = (color.width(), color.height());
     Ok(Frame {
         name: path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
@@ -113,7 +114,7 @@ fn print_detections(detections: &[Detection], detect_ms: f64) {
     println!("detect: {detect_ms:.0} ms");
 }
 
-pub fn detect(a: DetectArgs) -> Result<i32> {
+pub fn detect(a: DetectArgs) -> Result<u8> {
     let paths = match &a.images {
         Some(dir) => inputs::images_in(dir)?,
         None => a.color.clone(),

@@ -1,28 +1,38 @@
-//! Library errors as the one line the command prints. The library names options by their
-//! field names in backticks (`` `score_thresh` ``); here they become the flags that set them
-//! (`--score-thresh`), and the output-exists errors say to pass `--force`.
+//! Library errors as the one line the command prints. The library names options by typed
+//! fields ([`OptionField`]); here each becomes the flag that sets it (`--score-thresh`), and the
+//! output-exists errors say to pass `--force`.
 
 use seg3d::Error;
+use seg3d::error::{Message, OptionField};
+use seg3d_io::IoError;
+use seg3d_viewer::ViewerError;
 
-/// Option fields the library names, all spelt as their flag with `_` turned into `-`.
-const FLAG_FIELDS: &[&str] = &[
-    "associations",
-    "backend",
-    "classes",
-    "count",
-    "device",
-    "extrinsics",
-    "force",
-    "max_detections",
-    "max_size",
-    "max_time_difference_s",
-    "min_size",
-    "out",
-    "poses",
-    "score_thresh",
-    "subdivision_steps",
-    "weights",
-];
+/// The flag that sets `field`.
+pub fn flag(field: OptionField) -> &'static str {
+    match field {
+        OptionField::Associations => "--associations",
+        OptionField::Backend => "--backend",
+        OptionField::Classes => "--classes",
+        OptionField::Count => "--count",
+        OptionField::Device => "--device",
+        OptionField::Extrinsics => "--extrinsics",
+        OptionField::Force => "--force",
+        OptionField::MaxDetections => "--max-detections",
+        OptionField::MaxSize => "--max-size",
+        OptionField::MaxTimeDifferenceS => "--max-time-difference-s",
+        OptionField::MinSize => "--min-size",
+        OptionField::Out => "--out",
+        OptionField::Poses => "--poses",
+        OptionField::ScoreThresh => "--score-thresh",
+        OptionField::SubdivisionSteps => "--subdivision-steps",
+        OptionField::Weights => "--weights",
+    }
+}
+
+/// `message` with every field written as its flag.
+pub fn with_flags(message: &Message) -> String {
+    message.render(|f| flag(f).to_string())
+}
 
 /// The one line (`seg3d: warning: ...`) for a weights file that records no tensor digests: it
 /// loads, but damage to its tensor data cannot be detected. Names the command that adds them.
@@ -37,6 +47,7 @@ pub fn no_digests_warning(weights: &std::path::Path) -> String {
 /// The line `seg3d: error: ...` prints for `e`.
 pub fn describe(e: &Error) -> String {
     let text = match e {
+        Error::InvalidOption(m) | Error::Input(m) | Error::Backend(m) => with_flags(m),
         Error::OutputExists(p) => {
             format!(
                 "output folder {} already exists; pass --force to write into it, or choose another --out",
@@ -44,22 +55,48 @@ pub fn describe(e: &Error) -> String {
             )
         }
         Error::FileExists(p) => format!("{} already exists; pass --force or choose another --out", p.display()),
-        other => with_flags(&other.to_string()),
+        Error::Io(io) | Error::Viewer(ViewerError::Io(io)) => describe_io(io),
+        other => other.to_string(),
     };
     one_line(&text)
 }
 
-/// `text` with every `` `field` `` of [`FLAG_FIELDS`] replaced by `--field` (dashes), and
-/// seg3d-lift's unquoted pose tolerance field by its flag.
-pub fn with_flags(text: &str) -> String {
-    let mut out = text.replace("raise max_time_difference_s", "raise --max-time-difference-s");
-    for field in FLAG_FIELDS {
-        out = out.replace(&format!("`{field}`"), &format!("--{}", field.replace('_', "-")));
+/// An IO error, with the flag that raises the pose tolerance.
+fn describe_io(e: &IoError) -> String {
+    match e {
+        IoError::NoPoseNear { path, timestamp, nearest, nearest_line, difference, tolerance_s } => format!(
+            "no pose in {} within {tolerance_s} s of the frame at timestamp {timestamp:.6}: the nearest is at \
+             {nearest:.6} (line {nearest_line}, {difference:.6} s away); use the poses recorded with these frames, \
+             or raise {}",
+            path.display(),
+            flag(OptionField::MaxTimeDifferenceS)
+        ),
+        other => other.to_string(),
     }
-    out
 }
 
 /// Whitespace (line breaks of long messages) collapsed to single spaces.
 pub fn one_line(s: &str) -> String {
     s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fields_become_flags_and_nothing_else_changes() {
+        let m = seg3d::message![OptionField::MaxSize, " 10 is below the `max_size` of ", OptionField::MinSize];
+        // Only the typed fields turn into flags: the same words in the text stay as they are.
+        assert_eq!(with_flags(&m), "--max-size 10 is below the `max_size` of --min-size");
+        let e = Error::Io(IoError::NoPoseNear {
+            path: "gt.txt".into(),
+            timestamp: 1.0,
+            nearest: 2.0,
+            nearest_line: 3,
+            difference: 1.0,
+            tolerance_s: 0.02,
+        });
+        assert!(describe(&e).ends_with("or raise --max-time-difference-s"), "{}", describe(&e));
+    }
 }

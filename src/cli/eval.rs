@@ -85,7 +85,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         if let Some(p) = &a.write_predictions {
             outputs::write_coco_results(p, &results, a.force)?;
         }
-        ds.add_predictions(&results, weights).map_err(|e| Error::Input(e.to_string()))?;
+        ds.add_predictions(&results, weights).map_err(|e| Error::input(e.to_string()))?;
     }
     let report = seg3d::eval::report(&mut ds, a.boundary_dilation_ratio);
     if let Some(p) = &a.out {

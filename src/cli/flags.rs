@@ -10,7 +10,8 @@ use seg3d::frames::FrameSources;
 use seg3d::outputs::{CloudFormat, CloudOptions};
 use seg3d::pipeline::{self, ModelOptions, ms};
 use seg3d::{Backend, Error, Result, backend};
-use seg3d_lift::{DepthKind, DepthRange, LiftConfig, OutlierFilter};
+use seg3d_core::DepthKind;
+use seg3d_lift::{DepthRange, LiftConfig, OutlierFilter};
 use seg3d_model::{DigestStatus, MaskRcnn};
 
 #[derive(Args)]
@@ -135,7 +136,7 @@ pub struct PoseFlags {
     #[arg(long, value_name = "FILE")]
     pub poses: Option<PathBuf>,
     /// Largest time difference, seconds, between a frame and its TUM pose.
-    #[arg(long, value_name = "S", default_value_t = seg3d_lift::DEFAULT_MAX_TIME_DIFFERENCE_S)]
+    #[arg(long, value_name = "S", default_value_t = seg3d_io::DEFAULT_MAX_TIME_DIFFERENCE_S)]
     pub max_time_difference_s: f64,
     /// A fixed camera-to-robot transform (JSON: frame_id and translation_m + quaternion_xyzw,
     /// or a 4x4 matrix): everything is written in that frame too.
@@ -216,7 +217,7 @@ impl DepthFlags {
         });
         let filter = self.filter.unwrap_or(FilterArg::Mad);
         if self.k.is_some() && !matches!(filter, FilterArg::Mad) {
-            return Err(Error::InvalidOption("--k sets the mad filter's width; it needs --filter mad".into()));
+            return Err(Error::invalid_option("--k sets the mad filter's width; it needs --filter mad"));
         }
         if self.band.is_some() && !matches!(filter, FilterArg::MeanBand) {
             return Err(Error::InvalidOption(
@@ -233,7 +234,7 @@ impl DepthFlags {
             FilterArg::MeanBand => OutlierFilter::MeanBand { half_width_m: self.band.unwrap_or(0.3) },
             FilterArg::None => OutlierFilter::None,
         };
-        c.validate().map_err(|e| Error::InvalidOption(e.to_string()))?;
+        c.validate().map_err(|e| Error::invalid_option(e.to_string()))?;
         Ok(c)
     }
 }

@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use crate::cli::exit_codes::EXIT_OK;
 use clap::Args;
-use seg3d::error::EXIT_OK;
 use seg3d::pipeline::{Timings, ms};
 use seg3d::{Result, inputs, outputs};
 use seg3d_lift::lift_frame;
@@ -38,7 +38,7 @@ pub struct LiftArgs {
     out: OutFlags,
 }
 
-pub fn lift(a: LiftArgs) -> Result<i32> {
+pub fn lift(a: LiftArgs) -> Result<u8> {
     let config = a.depth_flags.lift_config()?;
     let t0 = Instant::now();
     let camera = inputs::read_camera(&a.camera)?;

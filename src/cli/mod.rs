@@ -9,6 +9,7 @@ pub mod demo;
 pub mod detect;
 pub mod errors;
 pub mod eval;
+pub mod exit_codes;
 pub mod flags;
 pub mod inspect;
 pub mod lift;

@@ -4,14 +4,14 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use crate::cli::exit_codes::EXIT_OK;
 use clap::Args;
 use seg3d::categories::Categories;
-use seg3d::error::EXIT_OK;
 use seg3d::inputs::{self, FramePaths};
 use seg3d::outputs::{self, FrameOptions};
 use seg3d::pipeline::ms;
 use seg3d::{Error, Pipeline, Result};
-use seg3d_lift::{FrameRef, timestamp_from_file_name};
+use seg3d_io::{FrameRef, timestamp_from_file_name};
 
 use super::batch;
 use super::flags::{DepthFlags, MaskFlags, ModelFlags, OutFlags, PoseFlags};
@@ -60,7 +60,7 @@ fn frame_list(a: &RunArgs) -> Result<Vec<FramePaths>> {
                 .map(|(name, (c, d))| FramePaths { name, color: c.clone(), depth: d.clone() })
                 .collect())
         }
-        _ => Err(Error::InvalidOption(format!(
+        _ => Err(Error::invalid_option(format!(
             "{} colour images but {} depth images; give one --depth per --color, in the same order",
             a.color.len(),
             a.depth.len()
@@ -75,7 +75,7 @@ fn frame_ref(a: &RunArgs, index: usize, fp: &FramePaths) -> FrameRef {
     FrameRef { index, timestamp: timestamp.or_else(|| timestamp_from_file_name(&fp.color)) }
 }
 
-pub fn run(a: RunArgs) -> Result<i32> {
+pub fn run(a: RunArgs) -> Result<u8> {
     let lift_config = a.depth_flags.lift_config()?;
     let camera = inputs::read_camera(&a.camera)?;
     let frames = frame_list(&a)?;

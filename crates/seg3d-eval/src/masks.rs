@@ -1,7 +1,7 @@
 //! Instance masks stored as their bounding rectangle's pixels, COCO's run-length encoding
 //! (column-major runs, starting with background), and the two IoUs COCOeval uses.
 
-use seg3d_lift::CocoRle;
+use seg3d_core::CocoRle;
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 /// A binary mask: the pixels of its bounding rectangle (row-major), in an image of `width` x

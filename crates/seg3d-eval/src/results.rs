@@ -13,6 +13,7 @@
 //! handing mask results to `loadRes` ("to force COCO to use the segmentation area"). Box AP
 //! uses the box area either way.
 
+use std::io::Write;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -53,10 +54,17 @@ pub fn results_json(results: &[CocoResult]) -> std::result::Result<String, Strin
 /// [`EvalError::OutputExists`] and is left untouched.
 pub fn write_results(path: &Path, results: &[CocoResult], overwrite: bool) -> Result<()> {
     let text = results_json(results).map_err(|message| EvalError::Invalid { path: path.to_path_buf(), message })?;
-    seg3d_lift::write_output_file(path, text.as_bytes(), overwrite).map_err(|e| match e {
-        seg3d_lift::LiftError::OutputExists { path } => EvalError::OutputExists { path },
-        seg3d_lift::LiftError::Write { path, source } => EvalError::Write { path, message: source.to_string() },
-        other => EvalError::Write { path: path.to_path_buf(), message: other.to_string() },
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true);
+    if overwrite {
+        options.create(true).truncate(true);
+    } else {
+        options.create_new(true);
+    }
+    let written = options.open(path).and_then(|mut f| f.write_all(text.as_bytes()));
+    written.map_err(|e| match e.kind() {
+        std::io::ErrorKind::AlreadyExists => EvalError::OutputExists { path: path.to_path_buf() },
+        _ => EvalError::Write { path: path.to_path_buf(), message: e.to_string() },
     })
 }
 

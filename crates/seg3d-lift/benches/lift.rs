@@ -3,7 +3,8 @@
 //! `cargo bench -p seg3d-lift --bench lift`
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use seg3d_lift::{Camera, DepthImage, DepthKind, Instance, LiftConfig, Lifter, Mask, RgbView, SizeConfig};
+use seg3d_core::{Camera, DepthImage, DepthKind, Instance, Mask, RgbView};
+use seg3d_lift::{LiftConfig, Lifter, SizeConfig};
 
 #[path = "../tests/common/mod.rs"]
 mod common;

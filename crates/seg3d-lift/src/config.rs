@@ -2,10 +2,10 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::camera::DepthKind;
 use crate::error::{LiftError, Result};
-use crate::outlier_filter::OutlierFilter;
-use crate::size_config::SizeConfig;
+use crate::lifter::outlier_filter::OutlierFilter;
+use crate::size::size_config::SizeConfig;
+use seg3d_core::DepthKind;
 
 /// The depths that count as measurements, metres, inclusive. 0, NaN and
 /// infinities are always invalid. The range applies to the depth as stored

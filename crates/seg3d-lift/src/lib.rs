@@ -11,7 +11,7 @@
 //! 3. drops pixels with invalid depth (0, NaN, outside [`DepthRange`]),
 //! 4. drops depth outliers around the object's own depth ([`OutlierFilter`]:
 //!    median ± k MAD by default, or the paper's band around the mean),
-//! 5. back-projects the rest through the [`Camera`] (pinhole, optional
+//! 5. back-projects the rest through the [`Camera`](seg3d_core::Camera) (pinhole, optional
 //!    Brown-Conrady distortion, `z` or `ray` depth, see [`DepthKind`]) and
 //!    [measures](Measurements) them (count, centroid, median depth, and the
 //!    *visible-surface box*: axis-aligned bounds and PCA-oriented box of the
@@ -23,34 +23,24 @@
 //!    classes ([`ShapeHint`]), each with an uncertainty in millimetres and
 //!    flags for truncated or occluded objects. Sizes come from the object's
 //!    outline before erosion ([`trace_outline`]: pixel edges of the mask, or
-//!    the 0.5 crossing of its [`ProbabilityMap`] at sub-pixel precision),
+//!    the 0.5 crossing of its [`ProbabilityMap`](seg3d_core::ProbabilityMap) at sub-pixel precision),
 //!    lifted at the object's own surface depth,
 //!
 //! counting what each step dropped ([`StepCounts`]). The background is every
-//! valid pixel outside all (optionally dilated) masks. Clouds are written as
-//! PLY ([`write_ply`]) or PCD ([`write_pcd`]), the report as JSON
-//! ([`FrameReport`]), and the whole frame as one self-contained 3D page
-//! ([`write_viewer_html`]: three.js inlined, no network); no writer
-//! replaces an existing file unless asked.
+//! valid pixel outside all (optionally dilated) masks. A [`RigidTransform`](seg3d_core::RigidTransform)
+//! (a camera pose, fixed extrinsics) moves the measurements into the world or
+//! robot frame ([`measure_in_frame`], [`OrientedBox`]).
 //!
-//! For the tools downstream:
-//! - masks as COCO RLE in pycocotools' compressed string form ([`CocoRle`]),
-//!   as one 16-bit label image ([`InstanceLabels`]) or one PNG each
-//!   ([`write_mask_png`]);
-//! - camera poses from TUM `groundtruth.txt` or Open3D `trajectory.log`
-//!   ([`CameraPoses`]) and fixed camera-to-robot [`Extrinsics`], as
-//!   [`RigidTransform`]s that move clouds, centroids and boxes into the
-//!   world or robot frame ([`measure_in_frame`], [`OrientedBox`]), every
-//!   output naming its frame ([`write_ply_in_frame`]);
-//! - boxes in the layout of ROS 2 `vision_msgs/Detection3DArray`
-//!   ([`Detection3DArray`]) and all clouds in one labelled `scene.ply`
-//!   ([`write_scene_ply`]).
+//! The types it reads (images, camera, instances, masks, poses) are
+//! seg3d-core's; reading and writing files (clouds, reports, poses, label
+//! images) is seg3d-io's, and the 3D page is seg3d-viewer's.
 //!
 //! With [`LiftConfig::raw`] and no instances, the background cloud equals
 //! Open3D's `PointCloud.create_from_rgbd_image` point for point.
 //!
 //! ```
-//! use seg3d_lift::{Camera, DepthImage, Instance, LiftConfig, Mask, lift_frame};
+//! use seg3d_core::{Camera, DepthImage, Instance, Mask};
+//! use seg3d_lift::{LiftConfig, lift_frame};
 //!
 //! // A 64x48 camera looking at a wall 2 m away, with a 20x20 px box 1.5 m away.
 //! let camera = Camera::pinhole(64, 48, 60.0, 60.0, 31.5, 23.5);
@@ -79,98 +69,26 @@
 //! ```
 #![warn(missing_docs)]
 
-mod camera;
-mod cloud;
-mod color;
 mod config;
-mod depth;
-mod depth_noise;
-mod detections3d;
-mod diameter;
 mod error;
-mod extreme;
-mod extrinsics;
-mod framed;
-mod image_file;
-mod inline_modules;
-mod label_image;
-mod lift;
-mod mask;
-mod mask_ops;
-mod measure;
-mod measured_size;
-mod min_area_rect;
-mod npy;
-mod object_size;
-mod oriented_box;
-mod outlier_filter;
-mod outline;
-mod output;
-mod palette;
-mod pcd;
-mod plane_fit;
-mod ply;
+mod lifter;
 mod poses;
-mod probability;
-mod report;
-mod rle;
-mod rle_error;
-mod scene_ply;
-mod shape_hint;
-mod size_config;
-mod size_error;
-mod support_plane;
-mod surface_continuity;
-mod surface_depth;
-mod transform;
-mod transform_error;
-mod viewer;
-mod visibility;
+mod size;
 
-pub use camera::{Camera, DepthKind, Distortion};
-pub use cloud::PointCloud;
-pub use color::{ColorImage, RgbView};
 pub use config::{DepthRange, LiftConfig};
-pub use depth::DepthImage;
-pub use depth_noise::DepthNoise;
-pub use detections3d::{
-    BoundingBox3D, Detection3D, Detection3DArray, Header, Object3D, ObjectHypothesis, ObjectHypothesisWithPose, Pose,
-    PoseWithCovariance, Quaternion, Time, Xyz,
-};
-pub use diameter::DiameterMethod;
 pub use error::{LiftError, Result};
-pub use extrinsics::Extrinsics;
-pub use framed::{FramedMeasurements, measure_in_frame};
-pub use label_image::{InstanceLabels, write_mask_png};
-pub use lift::{BackgroundCounts, EmptyReason, LiftedFrame, LiftedInstance, Lifter, StepCounts, lift_frame};
-pub use mask::{Instance, Mask};
-pub use measure::{Aabb, Measurements, Obb, measure};
-pub use measured_size::{MEASURED_SIZE_NAME, MeasuredSize};
-pub use min_area_rect::{MinAreaRect, convex_hull, min_area_rect};
-pub use object_size::{Diameter, Footprint, NoiseSource, ObjectSize, OutlineSummary, SizeEstimate};
-pub use oriented_box::OrientedBox;
-pub use outlier_filter::{DepthBand, OutlierFilter};
-pub use outline::{Outline, OutlinePoint, OutlineSource, trace_outline};
-pub use output::write_output_file;
-pub use palette::instance_color;
-pub use pcd::{PcdFormat, write_pcd, write_pcd_to};
-pub use ply::{PlyFormat, write_ply, write_ply_in_frame, write_ply_to};
-pub use poses::{
-    CameraPoses, DEFAULT_MAX_TIME_DIFFERENCE_S, FrameRef, LogPose, TimedPose, TrajectoryLog, TumTrajectory,
-    WORLD_FRAME, timestamp_from_file_name,
-};
-pub use probability::ProbabilityMap;
-pub use report::{BackgroundReport, FrameReport, InstanceReport};
-pub use rle::{CocoRle, decode_counts, encode_counts};
-pub use rle_error::RleError;
-pub use scene_ply::{ScenePart, write_scene_ply};
-pub use shape_hint::ShapeHint;
-pub use size_config::SizeConfig;
-pub use size_error::SizeError;
-pub use support_plane::{SupportPlane, fit_support_plane};
-pub use transform::RigidTransform;
-pub use transform_error::{QUATERNION_NORM_TOLERANCE, ROTATION_TOLERANCE, TransformError};
-pub use viewer::{
-    InitialView, ViewPoint, ViewerObject, ViewerOptions, ViewerScene, ViewerSummary, viewer_library_bytes,
-    write_viewer_html,
-};
+pub use lifter::lift::{BackgroundCounts, EmptyReason, LiftedFrame, LiftedInstance, Lifter, StepCounts, lift_frame};
+pub use lifter::measure::{Aabb, Measurements, Obb, measure};
+pub use lifter::outlier_filter::{DepthBand, OutlierFilter};
+pub use poses::framed::{FramedMeasurements, measure_in_frame};
+pub use poses::oriented_box::OrientedBox;
+pub use size::depth_noise::DepthNoise;
+pub use size::diameter::DiameterMethod;
+pub use size::measured_size::{MEASURED_SIZE_NAME, MeasuredSize};
+pub use size::min_area_rect::{MinAreaRect, convex_hull, min_area_rect};
+pub use size::object_size::{Diameter, Footprint, NoiseSource, ObjectSize, OutlineSummary, SizeEstimate};
+pub use size::outline::{Outline, OutlinePoint, OutlineSource, trace_outline};
+pub use size::shape_hint::ShapeHint;
+pub use size::size_config::SizeConfig;
+pub use size::size_error::SizeError;
+pub use size::support_plane::{SupportPlane, fit_support_plane};

@@ -41,9 +41,8 @@
 mod common;
 
 use common::{Render, Rng, Shape, dilate_bool, render};
-use seg3d_lift::{
-    Camera, DepthImage, DepthKind, Instance, LiftConfig, LiftedInstance, Mask, Measurements, OutlierFilter, lift_frame,
-};
+use seg3d_core::{Camera, DepthImage, DepthKind, Instance, Mask};
+use seg3d_lift::{LiftConfig, LiftedInstance, Measurements, OutlierFilter, lift_frame};
 
 const SQRT2: f64 = std::f64::consts::SQRT_2;
 

@@ -17,9 +17,10 @@ mod common;
 
 use common::Rng;
 use common::tabletop::{Frame, Solid, Tabletop, V3, coverage, render};
+use seg3d_core::{CoreError, DepthImage, Instance, Mask, ProbabilityMap};
 use seg3d_lift::{
-    DepthImage, DepthNoise, DiameterMethod, Instance, LiftConfig, LiftError, LiftedFrame, Mask, ObjectSize,
-    ProbabilityMap, ShapeHint, SizeConfig, SizeError, SizeEstimate, lift_frame,
+    DepthNoise, DiameterMethod, LiftConfig, LiftError, LiftedFrame, ObjectSize, ShapeHint, SizeConfig, SizeError,
+    SizeEstimate, lift_frame,
 };
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -533,7 +534,8 @@ fn a_truncated_object_is_flagged_and_its_sizes_are_lower_bounds() {
     assert!(s.outline.on_image_border > 0);
     // It is a lower bound indeed: the visible part is shorter than the box.
     assert!(f.length.value_mm < 200.0 - 10.0, "{}", f.length.value_mm);
-    let json = lifted.report().to_json().unwrap();
+    // As the report writes it.
+    let json = serde_json::to_string_pretty(&lifted.instances[0].size).unwrap();
     assert!(json.contains("\"truncated\": true") && json.contains("\"lower_bound\": true"));
 }
 
@@ -578,14 +580,14 @@ fn bad_inputs_give_typed_errors() {
     // A probability map of another size.
     let p = ProbabilityMap::new(w / 2, h / 2, vec![0.0; (w * h / 4) as usize]).unwrap();
     let e = true_mask(&sc, &frame).with_probability(p).unwrap_err();
-    assert!(matches!(&e, LiftError::SizeMismatch { found: (320, 240), expected: (640, 480), .. }), "{e}");
+    assert!(matches!(&e, CoreError::SizeMismatch { found: (320, 240), expected: (640, 480), .. }), "{e}");
     assert!(e.to_string().contains("probability map"), "{e}");
     // Probabilities that are not probabilities.
     for bad in [f32::NAN, 1.5, -0.1] {
         let e = ProbabilityMap::new(2, 1, vec![0.5, bad]).unwrap_err();
-        assert!(matches!(e, LiftError::InvalidBuffer(_)) && e.to_string().contains("(1, 0)"), "{e}");
+        assert!(matches!(e, CoreError::InvalidBuffer(_)) && e.to_string().contains("(1, 0)"), "{e}");
     }
-    assert!(matches!(ProbabilityMap::new(2, 2, vec![0.5; 3]), Err(LiftError::InvalidBuffer(_))));
+    assert!(matches!(ProbabilityMap::new(2, 2, vec![0.5; 3]), Err(CoreError::InvalidBuffer(_))));
     // No valid depth around the object: too few plane points.
     let mask = true_mask(&sc, &frame);
     let depth: Vec<f32> = frame.depth.iter().zip(mask.as_slice()).map(|(&z, &m)| if m { z } else { 0.0 }).collect();
@@ -596,7 +598,7 @@ fn bad_inputs_give_typed_errors() {
         Some(SizeError::TooFewPlanePoints { found: 0, needed: 200, ring_px: 40 }) => {}
         other => panic!("{other:?}"),
     }
-    let json = lifted.report().to_json().unwrap();
+    let json = serde_json::to_string_pretty(&obj.size_error).unwrap();
     assert!(json.contains("\"reason\": \"too_few_plane_points\""), "{json}");
     // Scattered depth around it: no plane.
     let mut rng = Rng::new(1);

@@ -10,7 +10,7 @@
 //! a lifted cloud's extents are those of its visible surface: compare only what the view can
 //! show (see the crate's tests).
 
-use seg3d_lift::Camera;
+use seg3d_core::Camera;
 use serde::{Deserialize, Serialize};
 
 use crate::classes::{Diameter, Dimensions, ObjectClass};
@@ -31,7 +31,7 @@ pub struct Files {
     pub depth: String,
     /// 16-bit PNG, 0 = background, `id` = that object (what `seg3d lift --labels` reads).
     pub labels: String,
-    /// seg3d-lift's camera JSON.
+    /// seg3d's camera JSON.
     pub camera: String,
 }
 

@@ -24,7 +24,7 @@
 //!
 //! A scene folder ([`write_scene`]) holds `color.png`, `depth.png` (16-bit, millimetres by
 //! default), `labels.png` (16-bit, 0 = background, value `id` = object `id`), `camera.json`
-//! (seg3d-lift's camera layout) and `ground_truth.json` ([`GroundTruth`]). `seg3d lift` reads
+//! (seg3d's camera layout) and `ground_truth.json` ([`GroundTruth`]). `seg3d lift` reads
 //! the first four as they are.
 //!
 //! ```

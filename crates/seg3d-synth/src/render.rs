@@ -2,8 +2,8 @@
 //! Lambert-shaded colour (a point light with ambient fill and hard shadows).
 //!
 //! Pixel `(u, v)` looks along `(x_n, y_n, 1)` in the camera frame with
-//! `x_n = (u - cx) / fx`, `y_n = (v - cy) / fy`: the pixel-centre convention of seg3d-lift's
-//! [`Camera`](seg3d_lift::Camera), so that lifting a depth pixel gives back the very surface
+//! `x_n = (u - cx) / fx`, `y_n = (v - cy) / fy`: the pixel-centre convention of seg3d-core's
+//! [`Camera`](seg3d_core::Camera), so that lifting a depth pixel gives back the very surface
 //! point the renderer hit. With that unnormalised direction the ray parameter is the depth
 //! along the optical axis.
 

@@ -5,7 +5,7 @@
 //! z = `table.height`. The camera looks at a point on the table top from `distance` metres, from
 //! an azimuth around the table's front (-y) side and an elevation above the table plane.
 
-use seg3d_lift::{Camera, DepthKind};
+use seg3d_core::{Camera, DepthKind};
 use serde::{Deserialize, Serialize};
 
 use crate::classes::{Dimensions, ObjectClass, SizeMode};
@@ -147,7 +147,7 @@ impl SceneConfig {
         Ok(())
     }
 
-    /// The camera intrinsics in seg3d-lift's own layout (z depth, this depth scale).
+    /// The camera intrinsics in seg3d's own layout (z depth, this depth scale).
     pub fn camera(&self) -> Camera {
         let f = self.focal_px.unwrap_or(525.0 * self.width as f64 / 640.0);
         let mut c = Camera::pinhole(
@@ -293,7 +293,7 @@ impl Object {
 /// A whole scene.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Scene {
-    /// Intrinsics (seg3d-lift's camera JSON layout).
+    /// Intrinsics (seg3d's camera JSON layout).
     pub camera: Camera,
     /// Extrinsics.
     pub pose: CameraPose,

@@ -7,7 +7,7 @@ pub mod tabletop;
 
 use std::path::PathBuf;
 
-use seg3d_lift::{Camera, DepthKind};
+use seg3d_core::{Camera, DepthKind};
 
 /// `tests/fixtures` at the workspace root.
 pub fn fixtures() -> PathBuf {

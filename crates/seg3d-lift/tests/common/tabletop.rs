@@ -4,7 +4,7 @@
 //! (an anti-aliased probability map) by supersampling.
 
 use nalgebra::Vector3;
-use seg3d_lift::Camera;
+use seg3d_core::Camera;
 
 pub type V3 = Vector3<f64>;
 

@@ -5,7 +5,8 @@
 
 use std::path::Path;
 
-use seg3d_lift::{Camera, DepthImage, Instance, LiftConfig, LiftedFrame, Mask, OutlierFilter, lift_frame};
+use seg3d_core::{Camera, DepthImage, Instance, Mask};
+use seg3d_lift::{LiftConfig, LiftedFrame, OutlierFilter, lift_frame};
 use seg3d_synth::math::V3;
 use seg3d_synth::scene::{CameraPose, Object, Room};
 use seg3d_synth::{GroundTruth, Scene, SceneConfig, SynthConfig, SynthFrame, synthesize};
@@ -19,8 +20,8 @@ pub struct ReadBack {
 }
 
 pub fn read_scene(dir: &Path) -> ReadBack {
-    let camera = Camera::from_file(dir.join("camera.json")).expect("camera.json parses as a seg3d-lift camera");
-    let depth = DepthImage::from_png(dir.join("depth.png"), camera.depth_scale.expect("camera has a depth scale"))
+    let camera = seg3d_io::read_camera(dir.join("camera.json")).expect("camera.json parses as a seg3d camera");
+    let depth = seg3d_io::read_depth_png(dir.join("depth.png"), camera.depth_scale.expect("camera has a depth scale"))
         .expect("depth.png reads as 16-bit depth");
     let img = image::open(dir.join("labels.png")).expect("labels.png decodes");
     assert_eq!(img.color(), image::ColorType::L16, "labels.png is 16-bit grey");
@@ -73,7 +74,7 @@ pub fn bare_scene(size: u32, f: f64, eye_y: f64, eye_h: f64, objects: Vec<Object
     let c = (size as f64 - 1.0) / 2.0;
     let mut camera = Camera::pinhole(size, size, f, f, c, c);
     camera.depth_scale = Some(1000.0);
-    camera.depth_kind = Some(seg3d_lift::DepthKind::Z);
+    camera.depth_kind = Some(seg3d_core::DepthKind::Z);
     scene.camera = camera;
     scene.pose = CameraPose::look_at(V3::new(0.0, eye_y, eye_h), V3::new(0.0, eye_y + 1.0, eye_h));
     scene.target = V3::new(0.0, 0.0, eye_h);

@@ -1,0 +1,2 @@
+pub(crate) mod framed;
+pub(crate) mod oriented_box;

@@ -1,0 +1,13 @@
+pub(crate) mod depth_noise;
+pub(crate) mod diameter;
+pub(crate) mod measured_size;
+pub(crate) mod min_area_rect;
+pub(crate) mod object_size;
+pub(crate) mod outline;
+pub(crate) mod plane_fit;
+pub(crate) mod shape_hint;
+pub(crate) mod size_config;
+pub(crate) mod size_error;
+pub(crate) mod support_plane;
+pub(crate) mod uncertain_maximum;
+pub(crate) mod visibility;

@@ -1,0 +1,535 @@
+//! Writing a frame's results into a folder: one cloud per instance, the background cloud,
+//! the labelled `scene.ply`, `report.json`, `detections3d.json`, the masks (`instances.png`,
+//! optionally one PNG each), `viewer.html` and the three images; the clouds, scene and boxes
+//! again in every [`TargetFrame`] asked for. Nothing is replaced unless the caller asked for it.
+
+use std::path::{Path, PathBuf};
+
+use seg3d_core::{CocoRle, Instance, Mask, PointCloud, RigidTransform};
+use seg3d_io::{Detection3DArray, Object3D, Time};
+use seg3d_io::{
+    FrameReport, InstanceLabels, PcdFormat, PlyFormat, ScenePart, write_mask_png, write_pcd, write_ply_in_frame,
+    write_scene_ply,
+};
+use seg3d_lift::{FramedMeasurements, LiftedFrame, measure_in_frame};
+use seg3d_model::Detection;
+use seg3d_viewer::{ViewerOptions, ViewerScene, write_viewer_html};
+use serde::Serialize;
+
+use crate::boxes::instance_box;
+use crate::categories::Categories;
+use crate::error::{Error, OptionField, Result};
+use crate::frames::{CAMERA_FRAME, TargetFrame};
+use crate::message;
+use crate::pipeline::Timings;
+use crate::render;
+
+/// Point cloud file format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum CloudFormat {
+    /// PLY (`.ply`).
+    #[default]
+    Ply,
+    /// PCD v0.7 (`.pcd`).
+    Pcd,
+}
+
+impl CloudFormat {
+    /// The file extension.
+    pub fn extension(self) -> &'static str {
+        match self {
+            CloudFormat::Ply => "ply",
+            CloudFormat::Pcd => "pcd",
+        }
+    }
+}
+
+/// How clouds are written.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CloudOptions {
+    /// File format.
+    pub format: CloudFormat,
+    /// ASCII instead of binary.
+    pub ascii: bool,
+}
+
+/// What a frame's folder gets besides the clouds' format.
+#[derive(Clone, Debug, Default)]
+pub struct FrameOptions {
+    /// How clouds are written.
+    pub cloud: CloudOptions,
+    /// One PNG per instance mask (`mask_XX_<class>.png`) besides `instances.png`.
+    pub mask_pngs: bool,
+    /// Frames to write the clouds, centroids and boxes in besides the camera's.
+    pub frames: Vec<TargetFrame>,
+    /// The frame's capture time, seconds (the stamp of `detections3d.json`; 0 when unknown).
+    pub stamp: Option<f64>,
+    /// The category ids of the classes; from the instances' names when `None`.
+    pub categories: Option<Categories>,
+}
+
+impl From<CloudOptions> for FrameOptions {
+    fn from(cloud: CloudOptions) -> FrameOptions {
+        FrameOptions { cloud, ..FrameOptions::default() }
+    }
+}
+
+/// The names of the files seg3d writes into an output folder (used by `force` to clear the
+/// previous run's files, and by nothing else).
+fn is_ours(name: &str) -> bool {
+    let cloud = name.ends_with(".ply") || name.ends_with(".pcd");
+    (cloud && (name.starts_with("object_") || name.starts_with("background.") || name.starts_with("scene.")))
+        || (name.starts_with("mask_") && name.ends_with(".png"))
+        || (name.starts_with("detections3d.") && name.ends_with(".json"))
+        || matches!(
+            name,
+            "report.json"
+                | "detections.json"
+                | "demo.json"
+                | "results.json"
+                | "overlay.png"
+                | "depth.png"
+                | "view.png"
+                | "instances.png"
+                | "viewer.html"
+                | "sizes.png"
+        )
+}
+
+/// Refuses an existing output folder unless `force` ([`Error::OutputExists`]); a front end
+/// checks this before slow work (loading a model), and [`prepare_dir`] checks it again.
+pub fn check_output_dir(dir: &Path, force: bool) -> Result<()> {
+    if dir.exists() && !force { Err(Error::OutputExists(dir.to_path_buf())) } else { Ok(()) }
+}
+
+/// Makes the output folder. An existing folder is refused unless `force`; with `force` the
+/// files a previous seg3d run wrote there are removed first (so no stale object files stay
+/// behind) and anything else is left alone.
+pub fn prepare_dir(dir: &Path, force: bool) -> Result<()> {
+    check_output_dir(dir, force)?;
+    if dir.exists() {
+        if !dir.is_dir() {
+            return Err(Error::InvalidOption(message![
+                OptionField::Out,
+                format!(" {} exists and is not a folder", dir.display())
+            ]));
+        }
+        let entries = std::fs::read_dir(dir).map_err(|e| write_err(dir, e))?;
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if e.path().is_file() && is_ours(&name) {
+                std::fs::remove_file(e.path()).map_err(|err| write_err(&e.path(), err))?;
+            }
+        }
+        Ok(())
+    } else {
+        std::fs::create_dir_all(dir).map_err(|e| write_err(dir, e))
+    }
+}
+
+fn write_err(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Write { path: path.to_path_buf(), message: e.to_string() }
+}
+
+/// A class name made safe for a file name.
+pub fn file_safe(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| if c.is_ascii_alphanumeric() || c == '-' { c.to_ascii_lowercase() } else { '_' })
+        .collect();
+    if s.is_empty() { "object".into() } else { s }
+}
+
+fn ply_format(opts: CloudOptions) -> PlyFormat {
+    if opts.ascii { PlyFormat::Ascii } else { PlyFormat::BinaryLittleEndian }
+}
+
+/// Writes one cloud of frame `frame_id` (a PLY says it in a `comment frame_id` header line; a
+/// PCD has no place for it, its file name and `report.json` say it). Refuses an existing file.
+pub fn write_cloud(path: &Path, cloud: &PointCloud, opts: CloudOptions, frame_id: &str) -> Result<()> {
+    match opts.format {
+        CloudFormat::Ply => write_ply_in_frame(path, cloud, ply_format(opts), frame_id, false)?,
+        CloudFormat::Pcd => {
+            write_pcd(path, cloud, if opts.ascii { PcdFormat::Ascii } else { PcdFormat::Binary }, false)?
+        }
+    }
+    Ok(())
+}
+
+/// One detection in the JSON outputs.
+#[derive(Clone, Debug, Serialize)]
+pub struct DetectionRecord {
+    /// Position (score order).
+    pub index: usize,
+    /// Class name.
+    pub class_name: String,
+    /// Class id as the model numbers it.
+    pub label: usize,
+    /// COCO-style category id (what `scene.ply` and the COCO results file use).
+    pub category_id: u32,
+    /// Score.
+    pub score: f32,
+    /// Box `[x0, y0, x1, y1]`, pixels.
+    pub bbox: [f32; 4],
+    /// Mask pixels.
+    pub mask_area: usize,
+    /// The mask, COCO compressed RLE in the original image's pixels (`{"size": [h, w],
+    /// "counts": "..."}`, as pycocotools' `mask.encode` writes it).
+    pub segmentation: CocoRle,
+}
+
+/// A detection's mask in the image's pixels.
+pub fn detection_mask(d: &Detection) -> Mask {
+    let [h, w] = d.mask.image_size;
+    let bits = d.mask.binary();
+    Mask::from_fn(w as u32, h as u32, |x, y| bits[y as usize * w + x as usize])
+}
+
+impl DetectionRecord {
+    /// The records of `detections`, classes numbered by their names ([`Categories::of_names`]:
+    /// right for seg3d's synthetic classes; [`DetectionRecord::all_with`] takes a model's).
+    pub fn all(detections: &[Detection]) -> Vec<DetectionRecord> {
+        DetectionRecord::all_with(detections, &Categories::of_names(detections.iter().map(|d| d.class_name.as_str())))
+    }
+
+    /// The records of `detections`, classes numbered by `categories`.
+    pub fn all_with(detections: &[Detection], categories: &Categories) -> Vec<DetectionRecord> {
+        detections
+            .iter()
+            .enumerate()
+            .map(|(index, d)| DetectionRecord {
+                index,
+                class_name: d.class_name.clone(),
+                label: d.label,
+                category_id: categories.id(&d.class_name),
+                score: d.score,
+                bbox: d.bbox,
+                mask_area: d.mask.area(),
+                segmentation: CocoRle::encode(&detection_mask(d)),
+            })
+            .collect()
+    }
+}
+
+/// `instances.png` (16-bit labels: 0 background, `i + 1` instance `i`) and, with
+/// `mask_pngs`, `mask_XX_<class>.png` per instance, into `dir`; returns the paths written.
+pub fn write_masks(
+    dir: &Path,
+    width: u32,
+    height: u32,
+    instances: &[Instance],
+    mask_pngs: bool,
+) -> Result<Vec<PathBuf>> {
+    let mut written = vec![dir.join("instances.png")];
+    InstanceLabels::from_instances(width, height, instances)?.write_png(&written[0], false)?;
+    if mask_pngs {
+        for (i, inst) in instances.iter().enumerate() {
+            let path = dir.join(format!("mask_{i:02}_{}.png", file_safe(&inst.class_name)));
+            write_mask_png(&path, &inst.mask, false)?;
+            written.push(path);
+        }
+    }
+    Ok(written)
+}
+
+/// `report.json` of `seg3d run` / `seg3d lift`.
+#[derive(Debug, Serialize)]
+pub struct RunReport<'a> {
+    /// The frame's name.
+    pub frame: &'a str,
+    /// Backend the model ran on (absent for `seg3d lift`).
+    pub backend: Option<String>,
+    /// Weights file (absent for `seg3d lift`).
+    pub weights: Option<String>,
+    /// The detections (absent for `seg3d lift`).
+    pub detections: Option<Vec<DetectionRecord>>,
+    /// The frame `lift`'s positions and `instance_files`, `scene_file` and `detections3d_file`
+    /// are in: always `camera` (x right, y down, z forward, metres).
+    pub frame_id: &'static str,
+    /// Files written per instance, same order as `lift.instances`.
+    pub instance_files: Vec<String>,
+    /// All clouds in one PLY with per-point `instance` and `class`.
+    pub scene_file: String,
+    /// The boxes as `vision_msgs/Detection3DArray`.
+    pub detections3d_file: String,
+    /// The same clouds, centroids and boxes in each other frame asked for.
+    pub frames: Vec<FrameRecord>,
+    /// The lift report: camera, config, per-instance counts and measurements, background.
+    pub lift: FrameReport,
+    /// Stage timings, milliseconds.
+    pub timings_ms: Timings,
+}
+
+/// A frame's outputs in another frame (world, robot).
+#[derive(Debug, Serialize)]
+pub struct FrameRecord {
+    /// The frame's name.
+    pub frame_id: String,
+    /// Camera to this frame (`p_frame = rotation p_camera + translation`).
+    pub camera_to_frame: RigidTransform,
+    /// Per instance (order of `lift.instances`): centroid and boxes here; `null` when empty.
+    pub instances: Vec<Option<FramedMeasurements>>,
+    /// Cloud files per instance, in this frame.
+    pub instance_files: Vec<String>,
+    /// The background cloud in this frame.
+    pub background_file: String,
+    /// `scene.ply` in this frame.
+    pub scene_file: String,
+    /// `detections3d.json` in this frame.
+    pub detections3d_file: String,
+}
+
+/// The file of one instance in the camera frame: `object_XX_<class>.<ext>` (the name
+/// `write_clouds` gives it: both go through [`instance_stem`] and `in_frame`).
+pub fn instance_file_name(index: usize, class_name: &str, format: CloudFormat) -> String {
+    in_frame(&instance_stem(index, class_name), None, format.extension())
+}
+
+/// `object_XX_<class>`: an instance's file name before its frame and extension.
+fn instance_stem(index: usize, class_name: &str) -> String {
+    format!("object_{index:02}_{}", file_safe(class_name))
+}
+
+/// `stem.<ext>` in the camera frame, `stem.<frame>.<ext>` in another.
+fn in_frame(stem: &str, frame: Option<&TargetFrame>, ext: &str) -> String {
+    match frame {
+        None => format!("{stem}.{ext}"),
+        Some(f) => format!("{stem}.{}.{ext}", file_safe_keep_case(&f.frame_id)),
+    }
+}
+
+/// Everything about a frame that goes to disk.
+pub struct FrameOutputs<'a> {
+    /// The frame's name.
+    pub name: &'a str,
+    /// The colour image (for the overlay).
+    pub color: &'a seg3d_core::ColorImage,
+    /// The depth image.
+    pub depth: &'a seg3d_core::DepthImage,
+    /// The detections, if a model ran.
+    pub detections: Option<&'a [Detection]>,
+    /// The instance masks, full size (one per lifted instance).
+    pub masks: Vec<Vec<bool>>,
+    /// The lifted frame.
+    pub lifted: &'a LiftedFrame,
+    /// Backend name, if a model ran.
+    pub backend: Option<String>,
+    /// Weights path, if a model ran.
+    pub weights: Option<String>,
+}
+
+/// The clouds, `scene.ply` and `detections3d.json` of `lifted` in `frame` (`None`: the
+/// camera's); returns the instance files, the background file, and the scene and boxes files.
+fn write_clouds(
+    dir: &Path,
+    lifted: &LiftedFrame,
+    frame: Option<&TargetFrame>,
+    opts: &FrameOptions,
+    categories: &Categories,
+    written: &mut Vec<PathBuf>,
+) -> Result<(Vec<String>, String, String, String)> {
+    let frame_id = frame.map_or(CAMERA_FRAME, |f| f.frame_id.as_str());
+    let moved: Option<(Vec<PointCloud>, PointCloud)> = frame.map(|f| {
+        let t = &f.camera_to_frame;
+        (lifted.instances.iter().map(|i| t.apply_cloud(&i.cloud)).collect(), t.apply_cloud(&lifted.background))
+    });
+    let clouds: Vec<&PointCloud> = match &moved {
+        Some((inst, _)) => inst.iter().collect(),
+        None => lifted.instances.iter().map(|i| &i.cloud).collect(),
+    };
+    let background = moved.as_ref().map_or(&lifted.background, |m| &m.1);
+    let ext = opts.cloud.format.extension();
+    let mut files = Vec::new();
+    for (inst, cloud) in lifted.instances.iter().zip(&clouds) {
+        let name = in_frame(&instance_stem(inst.index, &inst.class_name), frame, ext);
+        write_cloud(&dir.join(&name), cloud, opts.cloud, frame_id)?;
+        written.push(dir.join(&name));
+        files.push(name);
+    }
+    let bg = in_frame("background", frame, ext);
+    write_cloud(&dir.join(&bg), background, opts.cloud, frame_id)?;
+    written.push(dir.join(&bg));
+
+    let mut parts = vec![ScenePart { cloud: background, instance: 0, class: 0 }];
+    for (inst, cloud) in lifted.instances.iter().zip(&clouds) {
+        parts.push(ScenePart { cloud, instance: inst.index as i32 + 1, class: categories.id(&inst.class_name) as i32 });
+    }
+    let scene = in_frame("scene", frame, "ply");
+    write_scene_ply(dir.join(&scene), &parts, frame_id, ply_format(opts.cloud), false)?;
+    written.push(dir.join(&scene));
+
+    let objects: Vec<Object3D> = lifted
+        .instances
+        .iter()
+        .filter_map(|inst| {
+            let b = instance_box(inst)?;
+            Some(Object3D {
+                id: inst.index.to_string(),
+                class_id: inst.class_name.clone(),
+                score: inst.score as f64,
+                bbox: frame.map_or(b, |f| b.transformed(&f.camera_to_frame)),
+            })
+        })
+        .collect();
+    let stamp = Time::from_seconds(opts.stamp.unwrap_or(0.0))?;
+    let boxes = in_frame("detections3d", frame, "json");
+    Detection3DArray::new(stamp, frame_id, &objects).write(dir.join(&boxes), false)?;
+    written.push(dir.join(&boxes));
+    Ok((files, bg, scene, boxes))
+}
+
+/// Writes clouds, report, masks, viewer and images into `dir` (which [`prepare_dir`] made).
+/// Returns the paths written, the time it took added to `timings.write_ms`.
+pub fn write_frame(
+    dir: &Path,
+    out: &FrameOutputs<'_>,
+    opts: &FrameOptions,
+    timings: &mut Timings,
+) -> Result<Vec<PathBuf>> {
+    let t0 = std::time::Instant::now();
+    let mut written = Vec::new();
+    let categories = match &opts.categories {
+        Some(c) => c.clone(),
+        None => Categories::of_names(out.lifted.instances.iter().map(|i| i.class_name.as_str())),
+    };
+    let (instance_files, _, scene_file, detections3d_file) =
+        write_clouds(dir, out.lifted, None, opts, &categories, &mut written)?;
+    let mut frames = Vec::new();
+    for f in &opts.frames {
+        let (instance_files, background_file, scene_file, detections3d_file) =
+            write_clouds(dir, out.lifted, Some(f), opts, &categories, &mut written)?;
+        frames.push(FrameRecord {
+            frame_id: f.frame_id.clone(),
+            camera_to_frame: f.camera_to_frame,
+            instances: out
+                .lifted
+                .instances
+                .iter()
+                .map(|i| measure_in_frame(&i.cloud, &f.camera_to_frame, f.frame_id.clone()))
+                .collect(),
+            instance_files,
+            background_file,
+            scene_file,
+            detections3d_file,
+        });
+    }
+
+    let (w, h) = (out.color.width(), out.color.height());
+    let instances: Vec<Instance> = out
+        .lifted
+        .instances
+        .iter()
+        .zip(&out.masks)
+        .map(|(inst, m)| {
+            Ok(Instance {
+                mask: Mask::new(w, h, m.clone())?,
+                class_name: inst.class_name.clone(),
+                score: inst.score,
+                bbox: inst.bbox,
+            })
+        })
+        .collect::<Result<_>>()?;
+    written.extend(write_masks(dir, w, h, &instances, opts.mask_pngs)?);
+
+    let items: Vec<render::OverlayItem<'_>> = out
+        .lifted
+        .instances
+        .iter()
+        .zip(&out.masks)
+        .map(|(inst, mask)| render::OverlayItem {
+            mask,
+            bbox: inst.bbox,
+            label: if out.detections.is_some() {
+                format!("{} {} {:.2}", inst.index, inst.class_name, inst.score)
+            } else {
+                format!("{} {}", inst.index, inst.class_name)
+            },
+        })
+        .collect();
+    let images = [
+        ("overlay.png", render::overlay(w, h, out.color.as_bytes(), &items)),
+        ("depth.png", render::depth_colormap(out.depth)),
+        ("view.png", render::oblique_view(out.lifted, w * render::VIEW_SCALE, h * render::VIEW_SCALE)),
+    ];
+    for (name, img) in images {
+        let path = dir.join(name);
+        save_png(&path, &img)?;
+        written.push(path);
+    }
+    let viewer = dir.join("viewer.html");
+    let title = if out.name.is_empty() { "seg3d".to_string() } else { format!("seg3d: {}", out.name) };
+    write_viewer_html(
+        &viewer,
+        &ViewerScene::from_frame(out.lifted),
+        &ViewerOptions { title, ..ViewerOptions::default() },
+        false,
+    )?;
+    written.push(viewer);
+    timings.write_ms += crate::pipeline::ms(t0);
+    let report = RunReport {
+        frame: out.name,
+        backend: out.backend.clone(),
+        weights: out.weights.clone(),
+        detections: out.detections.map(|d| DetectionRecord::all_with(d, &categories)),
+        frame_id: CAMERA_FRAME,
+        instance_files,
+        scene_file,
+        detections3d_file,
+        frames,
+        lift: FrameReport::of(out.lifted),
+        timings_ms: *timings,
+    };
+    let path = dir.join("report.json");
+    write_json(&path, &report)?;
+    written.push(path);
+    Ok(written)
+}
+
+/// Writes a COCO results file (one result per line, masks as compressed RLE: what
+/// `COCO.loadRes` and `seg3d eval` read), replacing an existing file only with `force`.
+pub fn write_coco_results(path: &Path, results: &[seg3d_eval::CocoResult], force: bool) -> Result<()> {
+    seg3d_eval::write_results(path, results, force).map_err(|e| match e {
+        seg3d_eval::EvalError::OutputExists { path } => Error::FileExists(path),
+        other => Error::Write { path: path.to_path_buf(), message: other.to_string() },
+    })
+}
+
+/// Writes a PNG to a new file (refuses an existing one).
+pub fn save_png(path: &Path, img: &image::RgbImage) -> Result<()> {
+    let file = std::fs::OpenOptions::new().write(true).create_new(true).open(path).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::AlreadyExists {
+            Error::FileExists(path.to_path_buf())
+        } else {
+            write_err(path, e)
+        }
+    })?;
+    let mut w = std::io::BufWriter::new(file);
+    img.write_to(&mut w, image::ImageFormat::Png).map_err(|e| write_err(path, e))
+}
+
+/// Writes pretty JSON to a new file (refuses an existing one).
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    let json = serde_json::to_string_pretty(value).map_err(|e| write_err(path, e))?;
+    let mut file =
+        std::fs::OpenOptions::new().write(true).create_new(true).open(path).map_err(|e| write_err(path, e))?;
+    use std::io::Write;
+    file.write_all(json.as_bytes()).and_then(|_| file.write_all(b"\n")).map_err(|e| write_err(path, e))
+}
+
+/// Writes pretty JSON to `path`, replacing an existing file only with `force`
+/// ([`Error::FileExists`] otherwise): the evaluation report and the synthetic set's record.
+pub fn write_json_replacing(path: &Path, value: &impl Serialize, force: bool) -> Result<()> {
+    if path.exists() && !force {
+        return Err(Error::FileExists(path.to_path_buf()));
+    }
+    let mut json = serde_json::to_string_pretty(value).map_err(|e| write_err(path, e))?;
+    json.push('\n');
+    std::fs::write(path, json).map_err(|e| write_err(path, e))
+}
+
+/// A frame name made safe for a folder name, keeping case, digits, `.`, `-` and `_`.
+pub fn file_safe_keep_case(name: &str) -> String {
+    let s: String =
+        name.chars().map(|c| if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') { c } else { '_' }).collect();
+    if s.is_empty() || s.chars().all(|c| c == '.') { "frame".into() } else { s }
+}

@@ -1,0 +1,244 @@
+//! The images seg3d writes: the detection overlay, the colour-mapped depth and an oblique
+//! software rendering of the lifted points.
+
+use image::RgbImage;
+use seg3d_core::DepthImage;
+use seg3d_lift::LiftedFrame;
+
+use crate::font;
+
+/// The colour of instance `i`: seg3d-lift's palette, so that the overlay, `view.png` and
+/// `viewer.html` colour each instance alike.
+pub use seg3d_viewer::instance_color as palette;
+
+/// `view.png` is this many times the colour image's size in each direction.
+pub const VIEW_SCALE: u32 = 2;
+
+/// `view.png`'s background colour: light, so that the saturated instance colours stand out.
+const VIEW_CLEAR: [u8; 3] = [236, 238, 242];
+
+/// One instance to draw on the overlay.
+pub struct OverlayItem<'a> {
+    /// Full-size mask, row-major.
+    pub mask: &'a [bool],
+    /// Box `[x0, y0, x1, y1]`, if known.
+    pub bbox: Option<[f32; 4]>,
+    /// The label text.
+    pub label: String,
+}
+
+fn blend(a: [u8; 3], b: [u8; 3], alpha: f32) -> [u8; 3] {
+    let m = |x: u8, y: u8| (x as f32 * (1.0 - alpha) + y as f32 * alpha).round().clamp(0.0, 255.0) as u8;
+    [m(a[0], b[0]), m(a[1], b[1]), m(a[2], b[2])]
+}
+
+/// The colour image with every mask tinted in its instance's colour, outlined, its box drawn
+/// and its label written above the box.
+pub fn overlay(width: u32, height: u32, rgb: &[u8], items: &[OverlayItem<'_>]) -> RgbImage {
+    let (w, h) = (width as usize, height as usize);
+    let mut img = RgbImage::from_raw(width, height, rgb.to_vec()).expect("rgb buffer matches its size");
+    for (i, item) in items.iter().enumerate() {
+        let c = palette(i);
+        for y in 0..h {
+            for x in 0..w {
+                if !item.mask[y * w + x] {
+                    continue;
+                }
+                let edge = x == 0
+                    || y == 0
+                    || x + 1 == w
+                    || y + 1 == h
+                    || !item.mask[y * w + x - 1]
+                    || !item.mask[y * w + x + 1]
+                    || !item.mask[(y - 1) * w + x]
+                    || !item.mask[(y + 1) * w + x];
+                let p = img.get_pixel_mut(x as u32, y as u32);
+                p.0 = if edge { c } else { blend(p.0, c, 0.45) };
+            }
+        }
+        if let Some(b) = item.bbox {
+            let x0 = (b[0].floor().max(0.0) as usize).min(w - 1);
+            let y0 = (b[1].floor().max(0.0) as usize).min(h - 1);
+            let x1 = (b[2].ceil().max(0.0) as usize).min(w - 1);
+            let y1 = (b[3].ceil().max(0.0) as usize).min(h - 1);
+            for x in x0..=x1 {
+                img.get_pixel_mut(x as u32, y0 as u32).0 = c;
+                img.get_pixel_mut(x as u32, y1 as u32).0 = c;
+            }
+            for y in y0..=y1 {
+                img.get_pixel_mut(x0 as u32, y as u32).0 = c;
+                img.get_pixel_mut(x1 as u32, y as u32).0 = c;
+            }
+        }
+        let (lx, ly) = label_anchor(item, w, h);
+        draw_label(&mut img, &item.label, lx, ly, c);
+    }
+    img
+}
+
+fn label_anchor(item: &OverlayItem<'_>, w: usize, h: usize) -> (i64, i64) {
+    if let Some(b) = item.bbox {
+        return (b[0].max(0.0) as i64, b[1] as i64 - 10);
+    }
+    // No box: above the mask's top-left pixel.
+    let first = item.mask.iter().position(|&m| m).unwrap_or(0);
+    ((first % w) as i64, (first / w).min(h) as i64 - 10)
+}
+
+/// Writes `text` in white on a box of colour `bg`, kept inside the image.
+pub fn draw_label(img: &mut RgbImage, text: &str, x: i64, y: i64, bg: [u8; 3]) {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let tw = font::text_width(text, 1) as i64 + 2;
+    let th = font::GLYPH_H as i64 + 2;
+    let x = x.clamp(0, (w - tw).max(0));
+    let y = y.clamp(0, (h - th).max(0));
+    for yy in y..(y + th).min(h) {
+        for xx in x..(x + tw).min(w) {
+            img.get_pixel_mut(xx as u32, yy as u32).0 = bg;
+        }
+    }
+    let luma = 0.299 * bg[0] as f32 + 0.587 * bg[1] as f32 + 0.114 * bg[2] as f32;
+    let fg = if luma > 150.0 { [0, 0, 0] } else { [255, 255, 255] };
+    font::draw_text(text, x + 1, y + 1, 1, |px, py| {
+        if px >= 0 && py >= 0 && px < w && py < h {
+            img.get_pixel_mut(px as u32, py as u32).0 = fg;
+        }
+    });
+}
+
+/// A perceptual colour map (a polynomial fit of "turbo") for `t` in [0, 1].
+pub fn turbo(t: f32) -> [u8; 3] {
+    let t = t.clamp(0.0, 1.0) as f64;
+    let r =
+        0.13572138 + t * (4.61539260 + t * (-42.66032258 + t * (132.13108234 + t * (-152.94239396 + t * 59.28637943))));
+    let g = 0.09140261 + t * (2.19418839 + t * (4.84296658 + t * (-14.18503333 + t * (4.27729857 + t * 2.82956604))));
+    let b =
+        0.10667330 + t * (12.64194608 + t * (-60.58204836 + t * (110.36276771 + t * (-89.90310912 + t * 27.34824973))));
+    let c = |v: f64| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    [c(r), c(g), c(b)]
+}
+
+/// The depth image colour-mapped from near (blue) to far (red) between its 1st and 99th
+/// percentile of valid depths; invalid pixels black.
+pub fn depth_colormap(depth: &DepthImage) -> RgbImage {
+    let vals = depth.as_slice();
+    let mut valid: Vec<f32> = vals.iter().copied().filter(|d| d.is_finite() && *d > 0.0).collect();
+    let (lo, hi) = if valid.is_empty() {
+        (0.0, 1.0)
+    } else {
+        valid.sort_by(|a, b| a.total_cmp(b));
+        let q = |f: f64| valid[((valid.len() - 1) as f64 * f).round() as usize];
+        (q(0.01), q(0.99).max(q(0.01) + 1e-3))
+    };
+    let mut img = RgbImage::new(depth.width(), depth.height());
+    for (p, &d) in img.pixels_mut().zip(vals) {
+        p.0 = if d.is_finite() && d > 0.0 { turbo((d - lo) / (hi - lo)) } else { [0, 0, 0] };
+    }
+    img
+}
+
+/// Points, their colours, and the instance tint (`None` for the background).
+type Layer<'a> = (&'a [[f32; 3]], Option<&'a [[u8; 3]]>, Option<[u8; 3]>);
+
+/// An oblique view of the lifted points, orthographic, turned 35 degrees about the vertical and
+/// tilted 25 degrees down, its central 92% fitted into a `width` x `height` image on a light
+/// ground: objects in their instance colour shaded by the point's brightness and drawn 3 px
+/// wide in front of the background at equal depth, the background in its own colour faded
+/// towards the ground colour and drawn 2 px wide.
+pub fn oblique_view(frame: &LiftedFrame, width: u32, height: u32) -> RgbImage {
+    let mut layers: Vec<Layer<'_>> = vec![(frame.background.points(), frame.background.colors(), None)];
+    for (i, inst) in frame.instances.iter().enumerate() {
+        layers.push((inst.cloud.points(), inst.cloud.colors(), Some(palette(i))));
+    }
+    let mut img = RgbImage::from_pixel(width, height, image::Rgb(VIEW_CLEAR));
+    let n: usize = layers.iter().map(|l| l.0.len()).sum();
+    if n == 0 {
+        return img;
+    }
+    let mut c = [0.0f64; 3];
+    for l in &layers {
+        for p in l.0 {
+            for k in 0..3 {
+                c[k] += p[k] as f64;
+            }
+        }
+    }
+    let c = c.map(|v| v / n as f64);
+    let (yaw, pitch) = (35f64.to_radians(), 25f64.to_radians());
+    // Camera frame: x right, y down, z forward. Turn about y, then tilt about x.
+    let rot = |p: &[f32; 3]| -> [f64; 3] {
+        let (x, y, z) = (p[0] as f64 - c[0], p[1] as f64 - c[1], p[2] as f64 - c[2]);
+        let (x1, z1) = (x * yaw.cos() - z * yaw.sin(), x * yaw.sin() + z * yaw.cos());
+        let (y2, z2) = (y * pitch.cos() - z1 * pitch.sin(), y * pitch.sin() + z1 * pitch.cos());
+        [x1, y2, z2]
+    };
+    // Fit the 4th-96th percentile of the projected object points, widened by half their span
+    // on each side so that the table around them shows (all points when there are no objects),
+    // so that a few far outliers (depth noise, a window) do not shrink the scene to a corner and
+    // the objects fill the picture.
+    let objects: usize = layers[1..].iter().map(|l| l.0.len()).sum();
+    let fitted = if objects > 0 { &layers[1..] } else { &layers[..] };
+    let (mut xs, mut ys) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for l in fitted {
+        for p in l.0 {
+            let q = rot(p);
+            xs.push(q[0]);
+            ys.push(q[1]);
+        }
+    }
+    let quantile = |v: &mut Vec<f64>, f: f64| {
+        let k = ((v.len() - 1) as f64 * f).round() as usize;
+        *v.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
+    };
+    let (mut lo, mut hi) =
+        ([quantile(&mut xs, 0.04), quantile(&mut ys, 0.04)], [quantile(&mut xs, 0.96), quantile(&mut ys, 0.96)]);
+    if objects > 0 {
+        for k in 0..2 {
+            let span = (hi[k] - lo[k]).max(0.05);
+            lo[k] -= 0.5 * span;
+            hi[k] += 0.5 * span;
+        }
+    }
+    let margin = 0.05;
+    let s = ((width as f64 * (1.0 - 2.0 * margin)) / (hi[0] - lo[0]).max(1e-6))
+        .min((height as f64 * (1.0 - 2.0 * margin)) / (hi[1] - lo[1]).max(1e-6));
+    let ox = (width as f64 - s * (hi[0] - lo[0])) / 2.0;
+    let oy = (height as f64 - s * (hi[1] - lo[1])) / 2.0;
+    let (w, h) = (width as usize, height as usize);
+    let mut zbuf = vec![f64::INFINITY; w * h];
+    for (pts, cols, tint) in &layers {
+        for (j, p) in pts.iter().enumerate() {
+            let q = rot(p);
+            let u = (ox + s * (q[0] - lo[0])) as i64;
+            let v = (oy + s * (q[1] - lo[1])) as i64;
+            let base = cols.map(|c| c[j]).unwrap_or([200, 200, 200]);
+            let colour = match tint {
+                Some(t) => {
+                    let l = (0.299 * base[0] as f32 + 0.587 * base[1] as f32 + 0.114 * base[2] as f32) / 255.0;
+                    let f = 0.55 + 0.45 * l;
+                    [(t[0] as f32 * f) as u8, (t[1] as f32 * f) as u8, (t[2] as f32 * f) as u8]
+                }
+                None => blend(base, VIEW_CLEAR, 0.6),
+            };
+            // A square splat as wide as the point's pixel footprint at this magnification
+            // (`s` px per metre, a pixel `z / fx` metres wide) so that surfaces close up;
+            // objects' one pixel wider on each side so that their outline reads at a glance.
+            let footprint = s * p[2].max(0.0) as f64 / frame.camera.fx;
+            let r = ((0.6 * footprint).ceil() as i64).clamp(1, 6) + i64::from(tint.is_some());
+            // Objects win over background points up to 2 cm behind them.
+            let depth = if tint.is_some() { q[2] - 0.02 } else { q[2] };
+            for (du, dv) in (-r + 1..=r).flat_map(|du| (-r + 1..=r).map(move |dv| (du, dv))) {
+                let (x, y) = (u + du, v + dv);
+                if x < 0 || y < 0 || x >= w as i64 || y >= h as i64 {
+                    continue;
+                }
+                let k = y as usize * w + x as usize;
+                if depth < zbuf[k] {
+                    zbuf[k] = depth;
+                    img.get_pixel_mut(x as u32, y as u32).0 = colour;
+                }
+            }
+        }
+    }
+    img
+}
