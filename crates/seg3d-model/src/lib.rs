@@ -50,6 +50,6 @@ pub use roi_heads::{
 };
 pub use transfer::{floats, ints, to_device};
 pub use weights::{
-    CONFIG_DIGEST_NAME, DIGEST_METADATA_KEY, DigestStatus, TensorInfo, WeightFile, digests_json, metadata_digest_name,
-    published_name, sha256_hex,
+    CONFIG_DIGEST_NAME, DIGEST_METADATA_KEY, DigestStatus, TensorInfo, WeightFile, canonical_name, checkpoint_name,
+    digests_json, metadata_digest_name, published_name, sha256_hex,
 };

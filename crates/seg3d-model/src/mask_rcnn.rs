@@ -41,7 +41,7 @@ impl MaskRcnn {
     /// Builds the model from an opened file with an explicit config.
     pub fn from_file(file: &WeightFile, config: ModelConfig, device: &Device) -> Result<Self> {
         config.validate()?;
-        let (loader, digests) = file.checked_loader()?;
+        let (loader, digests) = file.checked_loader(config.flavour)?;
         let mut model = Self::build(&loader, config, device)?;
         model.weights_digests = digests;
         loader.finish()?;
@@ -50,13 +50,9 @@ impl MaskRcnn {
 
     fn build(loader: &WeightLoader<'_>, config: ModelConfig, device: &Device) -> Result<Self> {
         let w = loader.root();
-        let rpn_scope = match config.flavour {
-            Flavour::Torchvision => w.pp("rpn"),
-            Flavour::Detectron2 => w.pp("proposal_generator"),
-        };
         Ok(MaskRcnn {
             backbone: Backbone::load(&w.pp("backbone"), &config, device)?,
-            proposal_generator: Rpn::load(&rpn_scope, &config, device)?,
+            proposal_generator: Rpn::load(&w.pp("proposal_generator"), &config, device)?,
             roi_heads: RoiHeads::load(&w.pp("roi_heads"), &config, device)?,
             config,
             device: device.clone(),
@@ -65,10 +61,17 @@ impl MaskRcnn {
     }
 
     /// The names and shapes of every tensor a weights file for `config` must hold, in load
-    /// order (listed by building the model with a recording loader on the CPU).
+    /// order and spelled as `config.flavour`'s `state_dict` spells them (listed by building the
+    /// model with a recording loader on the CPU).
     pub fn expected_tensors(config: &ModelConfig) -> Result<Vec<(String, Vec<usize>)>> {
+        Self::requested_tensors(config, config.flavour)
+    }
+
+    /// The tensors the modules ask for when building `config`, spelled as `spelling`'s
+    /// `state_dict` spells them (detectron2's spelling is the modules' own).
+    fn requested_tensors(config: &ModelConfig, spelling: Flavour) -> Result<Vec<(String, Vec<usize>)>> {
         config.validate()?;
-        let loader = WeightLoader::recorder();
+        let loader = WeightLoader::recorder(spelling);
         Self::build(&loader, config.clone(), &Device::flex())?;
         Ok(loader.recorded())
     }
@@ -156,5 +159,49 @@ impl MaskRcnn {
                 }
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use super::MaskRcnn;
+    use crate::config::{Flavour, ModelConfig};
+    use crate::weights::{canonical_name, checkpoint_name};
+
+    fn state_dict_names(file: &str) -> BTreeSet<String> {
+        let path = format!("{}/../../tests/fixtures/{file}", env!("CARGO_MANIFEST_DIR"));
+        let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        json["names"].as_object().unwrap().keys().cloned().collect()
+    }
+
+    fn asked_for(config: &ModelConfig, spelling: Flavour) -> BTreeSet<String> {
+        MaskRcnn::requested_tensors(config, spelling).unwrap().into_iter().map(|(name, _)| name).collect()
+    }
+
+    /// The modules of the torchvision preset ask for detectron2's names only: every tensor of
+    /// torchvision's state dict is, renamed, one they ask for, and every one they ask for is,
+    /// spelled torchvision's way, a tensor of the state dict.
+    #[test]
+    fn the_modules_ask_for_torchvision_tensors_by_detectron2_names() {
+        let config = ModelConfig::torchvision_maskrcnn_resnet50_fpn_coco();
+        let asked = asked_for(&config, Flavour::Detectron2);
+        assert!(asked.iter().all(|n| !n.starts_with("backbone.body.") && !n.starts_with("rpn.")), "{asked:?}");
+        let torchvision = state_dict_names("maskrcnn_resnet50_fpn_coco_state_dict.json");
+        let renamed: BTreeSet<String> = torchvision.iter().map(|n| canonical_name(Flavour::Torchvision, n)).collect();
+        assert_eq!(renamed, asked);
+        let spelled: BTreeSet<String> = asked.iter().map(|n| checkpoint_name(Flavour::Torchvision, n)).collect();
+        assert_eq!(spelled, torchvision);
+        assert_eq!(asked_for(&config, Flavour::Torchvision), torchvision);
+    }
+
+    /// The torchvision and detectron2 presets, both ResNet-50 FPN Mask R-CNNs, ask for the same
+    /// names: no module spells a name by the config's flavour.
+    #[test]
+    fn both_flavours_ask_for_the_same_names() {
+        let torchvision = ModelConfig::torchvision_maskrcnn_resnet50_fpn_coco();
+        let detectron2 = ModelConfig::detectron2_mask_rcnn_r50_fpn_3x_coco();
+        assert_eq!(asked_for(&torchvision, Flavour::Detectron2), asked_for(&detectron2, Flavour::Detectron2));
     }
 }

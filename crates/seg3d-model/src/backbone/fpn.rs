@@ -1,7 +1,7 @@
 //! Feature pyramid network: 1x1 laterals, nearest 2x top-down pathway, 3x3 outputs, and the
 //! extra max-pooled level (torchvision `LastLevelMaxPool`, detectron2's p6). Names below the
-//! backbone's scope: torchvision `fpn.inner_blocks.{i}.0` / `fpn.layer_blocks.{i}.0`,
-//! detectron2 `fpn_lateral{2..5}` / `fpn_output{2..5}`.
+//! backbone's scope: `fpn_lateral{2..5}` / `fpn_output{2..5}` (detectron2's; `weights` finds
+//! torchvision's `fpn.inner_blocks.{i}.0` / `fpn.layer_blocks.{i}.0` for them).
 
 use burn::module::Module;
 use burn::tensor::module::interpolate;
@@ -9,7 +9,7 @@ use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
 
 use super::feature_maps::{BODY_STAGES, FeatureMaps, PYRAMID_LEVELS};
-use crate::config::{Flavour, ModelConfig, TopBlock};
+use crate::config::{ModelConfig, TopBlock};
 use crate::error::Result;
 use crate::layers::conv::{Conv2dLayer, ConvSpec};
 use crate::layers::max_pool::max_pool2d;
@@ -22,12 +22,9 @@ pub struct Fpn {
     outputs: Vec<Conv2dLayer>,
 }
 
-/// The scopes of the lateral and output convs of body stage `i`.
-fn scopes<'a>(flavour: Flavour, w: &WeightScope<'a>, i: usize) -> (WeightScope<'a>, WeightScope<'a>) {
-    match flavour {
-        Flavour::Torchvision => (w.pp(format!("fpn.inner_blocks.{i}.0")), w.pp(format!("fpn.layer_blocks.{i}.0"))),
-        Flavour::Detectron2 => (w.pp(format!("fpn_lateral{}", i + 2)), w.pp(format!("fpn_output{}", i + 2))),
-    }
+/// The scopes of the lateral and output convs of body stage `i` (0-based; res2 is level 2).
+fn scopes<'a>(w: &WeightScope<'a>, i: usize) -> (WeightScope<'a>, WeightScope<'a>) {
+    (w.pp(format!("fpn_lateral{}", i + 2)), w.pp(format!("fpn_output{}", i + 2)))
 }
 
 /// Nearest-neighbour upsampling to `target`: a 2x repeat when it is exactly twice the size
@@ -57,7 +54,7 @@ impl Fpn {
         let mut laterals = Vec::new();
         let mut outputs = Vec::new();
         for (i, &ic) in config.backbone.out_channels.iter().enumerate() {
-            let (lat, out) = scopes(config.flavour, w, i);
+            let (lat, out) = scopes(w, i);
             laterals.push(Conv2dLayer::load(&lat, ConvSpec::same(ic, oc, 1, 1), device)?);
             outputs.push(Conv2dLayer::load(&out, ConvSpec::same(oc, oc, 3, 1), device)?);
         }

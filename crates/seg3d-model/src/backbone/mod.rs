@@ -12,7 +12,7 @@ pub use resnet::ResNet;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
-use crate::config::{Flavour, ModelConfig};
+use crate::config::ModelConfig;
 use crate::error::Result;
 use crate::weights::WeightScope;
 
@@ -26,11 +26,7 @@ pub struct Backbone {
 impl Backbone {
     /// Loads both parts from `w` (the `backbone` scope).
     pub fn load(w: &WeightScope<'_>, config: &ModelConfig, device: &Device) -> Result<Self> {
-        let body = match config.flavour {
-            Flavour::Torchvision => w.pp("body"),
-            Flavour::Detectron2 => w.pp("bottom_up"),
-        };
-        Ok(Backbone { body: ResNet::load(&body, config, device)?, fpn: Fpn::load(w, config, device)? })
+        Ok(Backbone { body: ResNet::load(&w.pp("bottom_up"), config, device)?, fpn: Fpn::load(w, config, device)? })
     }
 
     /// The ResNet body.

@@ -1,42 +1,28 @@
 //! ResNet body (stem + four stages of basic or bottleneck blocks) with the frozen batch norms
-//! folded into the convolutions at load time. Names below the body's scope follow torchvision
-//! (`layer1.0.conv1`, `bn1`, `downsample.0/1`) or detectron2 (`res2.0.conv1`, `conv1.norm`,
-//! `shortcut`).
+//! folded into the convolutions at load time. Names below the body's scope: `stem.conv1`,
+//! `res2.0.conv1`, `res2.0.conv1.norm`, `res2.0.shortcut`, `res2.0.shortcut.norm`, ...
+//! (detectron2's; `weights` finds torchvision's `conv1`, `bn1`, `layer1.0.bn1`,
+//! `layer1.0.downsample.0/1` for them).
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
 use super::feature_maps::{BODY_STAGES, FeatureMaps};
-use crate::config::{BlockKind, Flavour, ModelConfig};
+use crate::config::{BlockKind, ModelConfig};
 use crate::error::Result;
 use crate::layers::conv::{Conv2dLayer, ConvSpec};
 use crate::layers::max_pool::max_pool2d;
 use crate::weights::WeightScope;
 
+/// The scopes of a conv and of its batch norm (`norm` below it).
+fn with_norm<'a>(conv: WeightScope<'a>) -> (WeightScope<'a>, WeightScope<'a>) {
+    let norm = conv.pp("norm");
+    (conv, norm)
+}
+
 /// The scopes of conv `k` (1-based) of a block and of its batch norm.
-fn conv_bn<'a>(flavour: Flavour, block: &WeightScope<'a>, k: usize) -> (WeightScope<'a>, WeightScope<'a>) {
-    let conv = block.pp(format!("conv{k}"));
-    let bn = match flavour {
-        Flavour::Torchvision => block.pp(format!("bn{k}")),
-        Flavour::Detectron2 => conv.pp("norm"),
-    };
-    (conv, bn)
-}
-
-/// The scopes of a block's projection shortcut and of its batch norm.
-fn shortcut<'a>(flavour: Flavour, block: &WeightScope<'a>) -> (WeightScope<'a>, WeightScope<'a>) {
-    match flavour {
-        Flavour::Torchvision => (block.pp("downsample.0"), block.pp("downsample.1")),
-        Flavour::Detectron2 => (block.pp("shortcut"), block.pp("shortcut.norm")),
-    }
-}
-
-/// The scope of stage `stage` (0-based).
-fn stage_scope<'a>(flavour: Flavour, body: &WeightScope<'a>, stage: usize) -> WeightScope<'a> {
-    match flavour {
-        Flavour::Torchvision => body.pp(format!("layer{}", stage + 1)),
-        Flavour::Detectron2 => body.pp(BODY_STAGES[stage].0),
-    }
+fn conv_bn<'a>(block: &WeightScope<'a>, k: usize) -> (WeightScope<'a>, WeightScope<'a>) {
+    with_norm(block.pp(format!("conv{k}")))
 }
 
 fn conv_bn_layer(
@@ -68,25 +54,24 @@ pub struct ResidualBlock {
 impl ResidualBlock {
     fn load(w: &WeightScope<'_>, config: &ModelConfig, shape: BlockShape, device: &Device) -> Result<Self> {
         let bb = &config.backbone;
-        let fl = config.flavour;
         let eps = bb.frozen_bn_eps;
         let BlockShape { in_ch, mid_ch, out_ch, stride } = shape;
         let convs = match bb.block {
             BlockKind::Basic => vec![
-                conv_bn_layer(conv_bn(fl, w, 1), ConvSpec::same(in_ch, out_ch, 3, stride), eps, device)?,
-                conv_bn_layer(conv_bn(fl, w, 2), ConvSpec::same(out_ch, out_ch, 3, 1), eps, device)?,
+                conv_bn_layer(conv_bn(w, 1), ConvSpec::same(in_ch, out_ch, 3, stride), eps, device)?,
+                conv_bn_layer(conv_bn(w, 2), ConvSpec::same(out_ch, out_ch, 3, 1), eps, device)?,
             ],
             BlockKind::Bottleneck => {
                 let (s1, s3) = if bb.stride_in_1x1 { (stride, 1) } else { (1, stride) };
                 vec![
-                    conv_bn_layer(conv_bn(fl, w, 1), ConvSpec::same(in_ch, mid_ch, 1, s1), eps, device)?,
-                    conv_bn_layer(conv_bn(fl, w, 2), ConvSpec::same(mid_ch, mid_ch, 3, s3), eps, device)?,
-                    conv_bn_layer(conv_bn(fl, w, 3), ConvSpec::same(mid_ch, out_ch, 1, 1), eps, device)?,
+                    conv_bn_layer(conv_bn(w, 1), ConvSpec::same(in_ch, mid_ch, 1, s1), eps, device)?,
+                    conv_bn_layer(conv_bn(w, 2), ConvSpec::same(mid_ch, mid_ch, 3, s3), eps, device)?,
+                    conv_bn_layer(conv_bn(w, 3), ConvSpec::same(mid_ch, out_ch, 1, 1), eps, device)?,
                 ]
             }
         };
         let shortcut = if stride != 1 || in_ch != out_ch {
-            Some(conv_bn_layer(shortcut(fl, w), ConvSpec::same(in_ch, out_ch, 1, stride), eps, device)?)
+            Some(conv_bn_layer(with_norm(w.pp("shortcut")), ConvSpec::same(in_ch, out_ch, 1, stride), eps, device)?)
         } else {
             None
         };
@@ -117,20 +102,16 @@ impl ResNet {
     /// Loads the body described by `config.backbone` from `w` (the body's scope).
     pub fn load(w: &WeightScope<'_>, config: &ModelConfig, device: &Device) -> Result<Self> {
         let bb = &config.backbone;
-        let stem_conv = match config.flavour {
-            Flavour::Torchvision => (w.pp("conv1"), w.pp("bn1")),
-            Flavour::Detectron2 => (w.pp("stem.conv1"), w.pp("stem.conv1.norm")),
-        };
         let stem = conv_bn_layer(
-            stem_conv,
+            with_norm(w.pp("stem.conv1")),
             ConvSpec { in_channels: 3, out_channels: bb.stem_channels, kernel: 7, stride: 2, padding: 3 },
             bb.frozen_bn_eps,
             device,
         )?;
         let mut stages = Vec::with_capacity(BODY_STAGES.len());
         let mut in_ch = bb.stem_channels;
-        for s in 0..BODY_STAGES.len() {
-            let scope = stage_scope(config.flavour, w, s);
+        for (s, (stage, _)) in BODY_STAGES.iter().enumerate() {
+            let scope = w.pp(stage);
             let mut blocks = Vec::with_capacity(bb.layers[s]);
             for b in 0..bb.layers[s] {
                 let stride = if b == 0 && s > 0 { 2 } else { 1 };

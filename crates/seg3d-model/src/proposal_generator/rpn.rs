@@ -2,8 +2,8 @@
 //! selection (per-level top-k, decoding, clipping, small-box removal, NMS across levels with
 //! the level as category, post-NMS top-k), as torchvision's `RegionProposalNetwork` and
 //! detectron2's `find_top_rpn_proposals` do it. Weight names below the RPN's scope:
-//! torchvision `head.conv.0.0`, `head.cls_logits`, `head.bbox_pred`; detectron2
-//! `rpn_head.conv`, `rpn_head.objectness_logits`, `rpn_head.anchor_deltas`.
+//! `rpn_head.conv`, `rpn_head.objectness_logits`, `rpn_head.anchor_deltas` (detectron2's;
+//! `weights` finds torchvision's `head.conv.0.0`, `head.cls_logits`, `head.bbox_pred` for them).
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
@@ -30,15 +30,11 @@ pub struct RpnHead {
 
 impl RpnHead {
     /// Loads the head from `w` (its scope) for `c`-channel levels and `a` anchors a location.
-    pub fn load(w: &WeightScope<'_>, flavour: Flavour, c: usize, a: usize, device: &Device) -> Result<Self> {
-        let (conv, cls, bbox) = match flavour {
-            Flavour::Torchvision => ("conv.0.0", "cls_logits", "bbox_pred"),
-            Flavour::Detectron2 => ("conv", "objectness_logits", "anchor_deltas"),
-        };
+    pub fn load(w: &WeightScope<'_>, c: usize, a: usize, device: &Device) -> Result<Self> {
         Ok(RpnHead {
-            conv: Conv2dLayer::load(&w.pp(conv), ConvSpec::same(c, c, 3, 1), device)?,
-            objectness: Conv2dLayer::load(&w.pp(cls), ConvSpec::same(c, a, 1, 1), device)?,
-            deltas: Conv2dLayer::load(&w.pp(bbox), ConvSpec::same(c, 4 * a, 1, 1), device)?,
+            conv: Conv2dLayer::load(&w.pp("conv"), ConvSpec::same(c, c, 3, 1), device)?,
+            objectness: Conv2dLayer::load(&w.pp("objectness_logits"), ConvSpec::same(c, a, 1, 1), device)?,
+            deltas: Conv2dLayer::load(&w.pp("anchor_deltas"), ConvSpec::same(c, 4 * a, 1, 1), device)?,
         })
     }
 
@@ -105,16 +101,12 @@ pub struct Rpn {
 pub(super) const IN_FEATURES: [&str; PYRAMID_LEVELS.len()] = ["p2", "p3", "p4", "p5", "p6"];
 
 impl Rpn {
-    /// Loads the head from `w` (torchvision `rpn`, detectron2 `proposal_generator`) and keeps
-    /// the anchor and selection settings of `config`.
+    /// Loads the head from `w` (the `proposal_generator` scope) and keeps the anchor and
+    /// selection settings of `config`.
     pub fn load(w: &WeightScope<'_>, config: &ModelConfig, device: &Device) -> Result<Self> {
         let anchors = AnchorGenerator::new(config.flavour, &config.anchors);
-        let head_scope = match config.flavour {
-            Flavour::Torchvision => w.pp("head"),
-            Flavour::Detectron2 => w.pp("rpn_head"),
-        };
         Ok(Rpn {
-            head: RpnHead::load(&head_scope, config.flavour, config.fpn.out_channels, anchors.per_location(), device)?,
+            head: RpnHead::load(&w.pp("rpn_head"), config.fpn.out_channels, anchors.per_location(), device)?,
             anchors,
             settings: config.rpn.clone(),
             flavour: config.flavour,

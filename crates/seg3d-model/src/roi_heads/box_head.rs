@@ -1,11 +1,12 @@
 //! The box head (torchvision `TwoMLPHead`, detectron2 `FastRCNNConvFCHead` with fc layers
 //! only): pooled features flattened, then fully connected layers with ReLU. Names below the
-//! head's scope: torchvision `fc6`, `fc7`, ...; detectron2 `fc1`, `fc2`, ....
+//! head's scope: `fc1`, `fc2`, ... (detectron2's; `weights` finds torchvision's `fc6`, `fc7`
+//! for them).
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 
-use crate::config::{Flavour, ModelConfig};
+use crate::config::ModelConfig;
 use crate::error::Result;
 use crate::layers::linear::LinearLayer;
 use crate::weights::WeightScope;
@@ -29,14 +30,10 @@ impl BoxHead {
     pub fn load(w: &WeightScope<'_>, config: &ModelConfig, device: &Device) -> Result<Self> {
         let bh = &config.box_head;
         let mut inputs = config.fpn.out_channels * bh.pooler_resolution * bh.pooler_resolution;
-        let first = match config.flavour {
-            Flavour::Torchvision => 6,
-            Flavour::Detectron2 => 1,
-        };
         let channels_last = *device == Device::flex();
         let mut fcs = Vec::new();
         for i in 0..bh.num_fc {
-            let scope = w.pp(format!("fc{}", first + i));
+            let scope = w.pp(format!("fc{}", i + 1));
             fcs.push(if i == 0 && channels_last {
                 let weight = scope.host("weight", &[bh.fc_dim, inputs])?;
                 let weight = channels_last_columns(&weight, config.fpn.out_channels, bh.pooler_resolution);

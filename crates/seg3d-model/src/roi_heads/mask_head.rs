@@ -1,9 +1,9 @@
 //! The standard mask head: 3x3 convs with ReLU on the 14x14 RoI features, a 2x2 stride-2
 //! transposed conv with ReLU, and a 1x1 predictor giving 28x28 mask logits per class
 //! (torchvision `MaskRCNNHeads` + `MaskRCNNPredictor`, detectron2 `MaskRCNNConvUpsampleHead`),
-//! on features its own pooler takes from p2..p5. Names below the RoI heads' scope: torchvision
-//! `mask_head.{i}.0`, `mask_predictor.conv5_mask`, `mask_predictor.mask_fcn_logits`;
-//! detectron2 `mask_head.mask_fcn{i+1}`, `mask_head.deconv`, `mask_head.predictor`.
+//! on features its own pooler takes from p2..p5. Names below the mask head's scope:
+//! `mask_fcn{i+1}`, `deconv`, `predictor` (detectron2's; `weights` finds torchvision's
+//! `mask_head.{i}.0`, `mask_predictor.conv5_mask`, `mask_predictor.mask_fcn_logits` for them).
 
 use burn::module::Module;
 use burn::tensor::activation::sigmoid;
@@ -43,23 +43,18 @@ pub fn mask_classes(config: &ModelConfig) -> usize {
 }
 
 impl StandardMaskHead {
-    /// Loads the head from `w` (the RoI heads' scope) and keeps its pooler settings.
+    /// Loads the head from `w` (the mask head's scope, `roi_heads.mask_head`) and keeps its
+    /// pooler settings.
     pub fn load(w: &WeightScope<'_>, config: &ModelConfig, device: &Device) -> Result<Self> {
         let mh = &config.mask_head;
         let mut in_ch = config.fpn.out_channels;
         let mut convs = Vec::new();
         for (i, &dim) in mh.conv_dims.iter().enumerate() {
-            let conv = match config.flavour {
-                Flavour::Torchvision => w.pp(format!("mask_head.{i}.0")),
-                Flavour::Detectron2 => w.pp(format!("mask_head.mask_fcn{}", i + 1)),
-            };
+            let conv = w.pp(format!("mask_fcn{}", i + 1));
             convs.push(Conv2dLayer::load(&conv, ConvSpec::same(in_ch, dim, 3, 1), device)?);
             in_ch = dim;
         }
-        let (deconv, predictor) = match config.flavour {
-            Flavour::Torchvision => (w.pp("mask_predictor.conv5_mask"), w.pp("mask_predictor.mask_fcn_logits")),
-            Flavour::Detectron2 => (w.pp("mask_head.deconv"), w.pp("mask_head.predictor")),
-        };
+        let (deconv, predictor) = (w.pp("deconv"), w.pp("predictor"));
         let dim = *mh.conv_dims.last().expect("validated: conv_dims is not empty");
         let deconv = ConvTranspose2dLayer::load(
             &deconv,

@@ -63,11 +63,10 @@ impl RoiHeads {
         let box_head = BoxHead::load(&w.pp("box_head"), config, device)?;
         let box_predictor =
             FastRcnnOutputLayers::load(&w.pp("box_predictor"), config, BoxHead::output_width(config), device)?;
+        let mask_w = w.pp("mask_head");
         let mask_head = match config.mask_head.kind {
-            MaskHeadKind::Standard => MaskHead::Standard(StandardMaskHead::load(w, config, device)?),
-            MaskHeadKind::PointRend => {
-                MaskHead::PointRend(PointRendMaskHead::load(&w.pp("mask_head"), config, device)?)
-            }
+            MaskHeadKind::Standard => MaskHead::Standard(StandardMaskHead::load(&mask_w, config, device)?),
+            MaskHeadKind::PointRend => MaskHead::PointRend(PointRendMaskHead::load(&mask_w, config, device)?),
         };
         Ok(RoiHeads {
             box_pooler: RoiPooler::new(config.flavour, bh.pooler_resolution, bh.sampling_ratio, bh.aligned),

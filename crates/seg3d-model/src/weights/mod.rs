@@ -1,21 +1,24 @@
 //! Weights files: memory-mapped safetensors with torchvision / detectron2 `state_dict` names and
-//! the model config in the metadata. Tensors may be stored as f32, f16 or bf16; the loader
-//! converts to f32 on the host (where the frozen batch norms are folded) before upload.
+//! the model config in the metadata. The modules ask for tensors by detectron2's names; the
+//! loader finds them as the file spells them ([`checkpoint_names`]). Tensors may be stored as
+//! f32, f16 or bf16; the loader converts to f32 on the host (where the frozen batch norms are
+//! folded) before upload.
 
 use std::cell::RefCell;
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
+use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 
-mod aliases;
+mod checkpoint_names;
 mod digest;
 
-pub use aliases::published_name;
+pub use checkpoint_names::{canonical_name, checkpoint_name, published_name};
 pub use digest::{DIGEST_METADATA_KEY, digests_json, sha256_hex};
 
-use crate::config::{CONFIG_METADATA_KEY, ModelConfig};
+use crate::config::{CONFIG_METADATA_KEY, Flavour, ModelConfig};
 use crate::error::{ModelError, Result};
 use digest::DigestFault;
 
@@ -137,16 +140,17 @@ impl WeightFile {
     pub fn verify(&self) -> Result<DigestStatus> {
         let status = self.verify_digests()?;
         let st = self.parse()?;
-        let loader = WeightLoader { source: Source::File(self.parse()?), used: RefCell::new(BTreeSet::new()) };
         for t in self.tensor_infos()? {
+            let view = || {
+                st.tensor(&t.name)
+                    .map_err(|e| ModelError::WeightsFormat { path: self.path.clone(), reason: e.to_string() })
+            };
             match t.dtype.as_str() {
                 "F32" | "F16" | "BF16" => {
-                    loader.root().host(&t.name, &t.shape)?;
+                    host_values(&t.name, &view()?)?;
                 }
                 "F64" => {
-                    let view = st
-                        .tensor(&t.name)
-                        .map_err(|e| ModelError::WeightsFormat { path: self.path.clone(), reason: e.to_string() })?;
+                    let view = view()?;
                     let values = view.data().chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap()));
                     if let Some((index, value)) = values.enumerate().find(|(_, v)| !v.is_finite()) {
                         return Err(ModelError::NonFiniteTensor { name: t.name, index, value: value as f32 });
@@ -158,17 +162,19 @@ impl WeightFile {
         Ok(status)
     }
 
-    /// A loader that hands out tensors by name and remembers which were used. The tensor
-    /// digests, where the file records them, are checked first ([`WeightFile::verify_digests`]).
-    pub fn loader(&self) -> Result<WeightLoader<'_>> {
-        self.checked_loader().map(|(loader, _)| loader)
+    /// A loader that hands out tensors by name and remembers which were used; the file spells
+    /// the names as `flavour`'s `state_dict` does. The tensor digests, where the file records
+    /// them, are checked first ([`WeightFile::verify_digests`]).
+    pub fn loader(&self, flavour: Flavour) -> Result<WeightLoader<'_>> {
+        self.checked_loader(flavour).map(|(loader, _)| loader)
     }
 
     /// [`WeightFile::loader`], with what the digest check found: a caller can warn that a file
     /// without digests cannot be checked for damage.
-    pub fn checked_loader(&self) -> Result<(WeightLoader<'_>, DigestStatus)> {
+    pub fn checked_loader(&self, flavour: Flavour) -> Result<(WeightLoader<'_>, DigestStatus)> {
         let status = self.verify_digests()?;
-        Ok((WeightLoader { source: Source::File(self.parse()?), used: RefCell::new(BTreeSet::new()) }, status))
+        let source = Source::File(self.parse()?);
+        Ok((WeightLoader { source, spelling: flavour, used: RefCell::new(BTreeSet::new()) }, status))
     }
 }
 
@@ -182,9 +188,13 @@ pub fn metadata_digest_name(key: &str) -> String {
 /// every tensor of the file was used. A recording loader instead notes every request and
 /// hands out zeros: that is how [`crate::MaskRcnn::expected_tensors`] lists what a config needs.
 /// Modules read through a [`WeightScope`] ([`WeightLoader::root`], then
-/// [`WeightScope::pp`]), so each knows only its own names.
+/// [`WeightScope::pp`]), so each knows only its own names, in seg3d's (detectron2's) spelling;
+/// the loader reads and reports them as the file spells them ([`checkpoint_name`]).
 pub struct WeightLoader<'a> {
     source: Source<'a>,
+    /// Whose `state_dict` names the file has.
+    spelling: Flavour,
+    /// The tensors handed out, as the file spells them.
     used: RefCell<BTreeSet<String>>,
 }
 
@@ -194,12 +204,14 @@ enum Source<'a> {
 }
 
 impl<'a> WeightLoader<'a> {
-    /// A loader that records the requested names and shapes and returns zeros.
-    pub fn recorder() -> WeightLoader<'static> {
-        WeightLoader { source: Source::Recorder(RefCell::new(Vec::new())), used: RefCell::new(BTreeSet::new()) }
+    /// A loader that records the requested names (spelled as `flavour`'s `state_dict` spells
+    /// them) and shapes, and returns zeros.
+    pub fn recorder(flavour: Flavour) -> WeightLoader<'static> {
+        let source = Source::Recorder(RefCell::new(Vec::new()));
+        WeightLoader { source, spelling: flavour, used: RefCell::new(BTreeSet::new()) }
     }
 
-    /// The requests a recorder saw, in order.
+    /// The requests a recorder saw, in order, as the file would spell them.
     pub fn recorded(self) -> Vec<(String, Vec<usize>)> {
         match self.source {
             Source::Recorder(r) => r.into_inner(),
@@ -212,23 +224,24 @@ impl<'a> WeightLoader<'a> {
         WeightScope { loader: self, prefix: String::new() }
     }
 
-    /// The tensor `name` as f32 host data, which must have shape `expected`. A published
-    /// name the file spells the later way ([`aliases`]) is found under that spelling.
+    /// The tensor the modules call `name` as f32 host data, which must have shape `expected`.
+    /// It is looked up as the file spells it ([`checkpoint_name`]), and a published name the
+    /// file spells the later way under that spelling; errors name it as the file spells it.
     fn host(&self, name: &str, expected: &[usize]) -> Result<Vec<f32>> {
+        let name = checkpoint_name(self.spelling, name);
         let tensors = match &self.source {
             Source::File(t) => t,
             Source::Recorder(r) => {
-                r.borrow_mut().push((name.to_string(), expected.to_vec()));
+                r.borrow_mut().push((name, expected.to_vec()));
                 return Ok(vec![0.0; expected.iter().product()]);
             }
         };
-        let (stored, view) =
-            match tensors.tensor(name) {
-                Ok(v) => (name.to_string(), v),
-                Err(_) => aliases::other_spelling(name)
-                    .and_then(|other| tensors.tensor(&other).ok().map(|v| (other, v)))
-                    .ok_or_else(|| ModelError::MissingTensor { name: name.to_string(), expected: expected.to_vec() })?,
-            };
+        let (stored, view) = match tensors.tensor(&name) {
+            Ok(v) => (name, v),
+            Err(_) => checkpoint_names::other_spelling(&name)
+                .and_then(|other| tensors.tensor(&other).ok().map(|v| (other, v)))
+                .ok_or_else(|| ModelError::MissingTensor { name, expected: expected.to_vec() })?,
+        };
         if view.shape() != expected {
             return Err(ModelError::ShapeMismatch {
                 name: stored,
@@ -236,18 +249,7 @@ impl<'a> WeightLoader<'a> {
                 found: view.shape().to_vec(),
             });
         }
-        let bytes = view.data();
-        let values: Vec<f32> = match view.dtype() {
-            Dtype::F32 => bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
-            Dtype::F16 => bytes.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
-            Dtype::BF16 => bytes.chunks_exact(2).map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
-            other => {
-                return Err(ModelError::UnsupportedDtype { name: stored, dtype: format!("{other:?}") });
-            }
-        };
-        if let Some(index) = values.iter().position(|v: &f32| !v.is_finite()) {
-            return Err(ModelError::NonFiniteTensor { name: stored, index, value: values[index] });
-        }
+        let values = host_values(&stored, &view)?;
         self.used.borrow_mut().insert(stored);
         Ok(values)
     }
@@ -261,6 +263,23 @@ impl<'a> WeightLoader<'a> {
         extra.sort();
         if extra.is_empty() { Ok(()) } else { Err(ModelError::UnexpectedTensors { names: extra }) }
     }
+}
+
+/// The values of the stored tensor `stored` as f32, which must all be finite.
+fn host_values(stored: &str, view: &TensorView<'_>) -> Result<Vec<f32>> {
+    let bytes = view.data();
+    let values: Vec<f32> = match view.dtype() {
+        Dtype::F32 => bytes.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect(),
+        Dtype::F16 => bytes.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+        Dtype::BF16 => bytes.chunks_exact(2).map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32()).collect(),
+        other => {
+            return Err(ModelError::UnsupportedDtype { name: stored.to_string(), dtype: format!("{other:?}") });
+        }
+    };
+    if let Some(index) = values.iter().position(|v: &f32| !v.is_finite()) {
+        return Err(ModelError::NonFiniteTensor { name: stored.to_string(), index, value: values[index] });
+    }
+    Ok(values)
 }
 
 /// A view of a [`WeightLoader`] under a name prefix, as candle's `VarBuilder::pp` gives: a
@@ -280,7 +299,7 @@ impl<'a> WeightScope<'a> {
         WeightScope { loader: self.loader, prefix }
     }
 
-    /// The full name of `name` in this scope.
+    /// The full name of `name` in this scope (seg3d's spelling, before [`checkpoint_name`]).
     pub fn name(&self, name: &str) -> String {
         if self.prefix.is_empty() { name.to_string() } else { format!("{}.{name}", self.prefix) }
     }

@@ -244,7 +244,7 @@ pub struct PointRendMaskHead {
 impl PointRendMaskHead {
     /// Loads both heads from `w` (the mask head's scope, `roi_heads.mask_head`) and keeps the
     /// subdivision settings. The published (`coarse_mask_fc{i}`) and later (`fc{i}`) names of
-    /// the coarse layers are both read (see `weights`' aliases).
+    /// the coarse layers are both read (see `weights`' checkpoint names).
     pub fn load(w: &WeightScope<'_>, config: &ModelConfig, device: &Device) -> Result<Self> {
         let pr = config.point_rend.as_ref().ok_or_else(|| {
             ModelError::Config("mask_head.kind is point_rend but there is no point_rend section".into())
