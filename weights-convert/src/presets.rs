@@ -1,7 +1,7 @@
 //! The published checkpoints the converter knows: their names, download addresses and seg3d
 //! model configs, and how to tell them apart from their tensor names.
 
-use seg3d_model::{Flavour, ModelConfig};
+use seg3d_model::{Flavour, ModelConfig, canonical_name};
 
 /// A published checkpoint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -124,8 +124,8 @@ pub fn flavour_prefix(f: Flavour) -> &'static str {
     }
 }
 
-/// Number of blocks of the stage whose names start with `stage` (`...layer3.` or `...res4.`).
-fn blocks(names: &[&str], stage: &str) -> usize {
+/// Number of blocks of the stage whose names start with `stage` (`backbone.bottom_up.res4.`).
+fn blocks(names: &[String], stage: &str) -> usize {
     names
         .iter()
         .filter_map(|n| n.strip_prefix(stage)?.split('.').next()?.parse::<usize>().ok())
@@ -141,28 +141,28 @@ pub fn detect(names: &[&str]) -> Result<Preset, String> {
         23 => Some(101),
         _ => None,
     };
-    match flavour_of(names.iter().copied()) {
-        None => Err(format!(
+    let Some(flavour) = flavour_of(names.iter().copied()) else {
+        return Err(format!(
             "the names are neither torchvision's (backbone.body.*) nor detectron2's (backbone.bottom_up.*); the first \
              is `{}`",
             names.first().copied().unwrap_or("(none)")
-        )),
-        Some(Flavour::Torchvision) => {
-            let n4 = blocks(names, "backbone.body.layer3.");
-            let bottleneck = names.iter().any(|n| n.starts_with("backbone.body.layer1.0.conv3."));
-            match (depth(n4), bottleneck) {
-                (Some(50), true) => Ok(Preset::TorchvisionMaskRcnnR50Fpn),
-                _ => Err(format!(
-                    "a torchvision model with {n4} blocks in layer3{}; the only torchvision preset is \
-                     maskrcnn_resnet50_fpn (ResNet-50)",
-                    if bottleneck { "" } else { " and basic blocks" }
-                )),
-            }
-        }
-        Some(Flavour::Detectron2) => {
-            let n4 = blocks(names, "backbone.bottom_up.res4.");
+        ));
+    };
+    // The names as the model spells them (torchvision's layer3 is res4, layer1 res2).
+    let names: Vec<String> = names.iter().map(|n| canonical_name(flavour, n)).collect();
+    let n4 = blocks(&names, "backbone.bottom_up.res4.");
+    let bottleneck = names.iter().any(|n| n.starts_with("backbone.bottom_up.res2.0.conv3."));
+    match flavour {
+        Flavour::Torchvision => match (depth(n4), bottleneck) {
+            (Some(50), true) => Ok(Preset::TorchvisionMaskRcnnR50Fpn),
+            _ => Err(format!(
+                "a torchvision model with {n4} blocks in layer3{}; the only torchvision preset is \
+                 maskrcnn_resnet50_fpn (ResNet-50)",
+                if bottleneck { "" } else { " and basic blocks" }
+            )),
+        },
+        Flavour::Detectron2 => {
             let point_rend = names.iter().any(|n| n.starts_with("roi_heads.mask_head.point_head."));
-            let bottleneck = names.iter().any(|n| n.starts_with("backbone.bottom_up.res2.0.conv3."));
             match (depth(n4), point_rend, bottleneck) {
                 (Some(50), false, true) => Ok(Preset::MaskRcnnR50Fpn3x),
                 (Some(101), false, true) => Ok(Preset::MaskRcnnR101Fpn3x),

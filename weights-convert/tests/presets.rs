@@ -56,6 +56,22 @@ fn torchvision_coco_state_dict_is_the_torchvision_preset() {
     assert_eq!(config.class_names.iter().filter(|c| *c == "N/A").count(), 10);
 }
 
+/// The block count comes from torchvision's own names (layer3, detectron2's res4): an R-101
+/// torchvision state dict is told apart from the R-50 preset, and a basic-block one too.
+#[test]
+fn torchvision_state_dicts_of_other_depths_are_refused_by_their_layer3() {
+    let r50 = state_dict("maskrcnn_resnet50_fpn_coco_state_dict.json");
+    let r101 = with_resnet101(&r50, "backbone.body.layer3.");
+    assert_eq!(r101.len(), 307 + 17 * 3 * 5);
+    let names: Vec<&str> = r101.keys().map(String::as_str).collect();
+    let err = detect(&names).unwrap_err();
+    assert!(err.starts_with("a torchvision model with 23 blocks in layer3; the only torchvision preset"), "{err}");
+    let basic: Vec<&str> =
+        r50.keys().map(String::as_str).filter(|n| !n.contains(".conv3.") && !n.contains(".bn3.")).collect();
+    let err = detect(&basic).unwrap_err();
+    assert!(err.starts_with("a torchvision model with 6 blocks in layer3 and basic blocks;"), "{err}");
+}
+
 #[test]
 fn detectron2_mask_rcnn_state_dicts_are_the_r50_and_r101_presets() {
     let r50 = state_dict("d2_mask_rcnn_R_50_FPN_3x_state_dict.json");
