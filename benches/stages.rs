@@ -140,7 +140,7 @@ fn bench(c: &mut Criterion) {
 
     // Lifting the detections' masks through the TUM desk frame's depth.
     let (lift_frame, camera) = tum_rgbd();
-    let instances = instances_of(&detections, &lift_frame).unwrap();
+    let instances = instances_of(&detections, lift_frame.color.width(), lift_frame.color.height()).unwrap();
     let mut lifter = Lifter::new(camera, LiftConfig::default()).unwrap();
     g.bench_function(format!("lift_{DETECTIONS}"), |b| {
         b.iter(|| lifter.lift(&lift_frame.depth, Some(lift_frame.color.view()), &instances).unwrap())

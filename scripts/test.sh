@@ -3,10 +3,10 @@
 # system packages the tests need when they are missing, then runs the whole test suite.
 #
 #   mesa-vulkan-drivers libvulkan1  the wgpu tests on Mesa's software Vulkan (lavapipe)
-#   chromium                        the viewer test (crates/seg3d-lift/tests/viewer_browser.rs)
+#   chromium                        the viewer test (crates/seg3d-viewer/tests/viewer_browser.rs)
 #
 # Installing needs root (or sudo); without either it names the command to run and stops.
-# Extra arguments go to `cargo test` (e.g. `scripts/test.sh -p seg3d-lift`).
+# Extra arguments go to `cargo test` (e.g. `scripts/test.sh --test sizes`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 

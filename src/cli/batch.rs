@@ -2,6 +2,7 @@
 //! the progress bar, failed items reported and skipped, the one COCO results file of the set,
 //! and the exit code.
 
+use std::cell::RefCell;
 use std::path::Path;
 use std::time::Instant;
 
@@ -11,17 +12,37 @@ use seg3d::{Error, Result, outputs};
 use super::errors::describe;
 use super::progress::Progress;
 
+/// The COCO results of a set, gathered by its steps, and where they go: `out/results.json` when
+/// `wanted` (replacing it with `force`).
+pub struct ResultsFile<'a> {
+    /// The output folder.
+    pub out: &'a Path,
+    /// The results so far.
+    pub results: &'a RefCell<Vec<seg3d_eval::CocoResult>>,
+    /// Whether to write them.
+    pub wanted: bool,
+    /// Whether to replace an existing file.
+    pub force: bool,
+}
+
+impl ResultsFile<'_> {
+    /// Writes the results when wanted.
+    fn write(&self) -> Result<()> {
+        write_results(self.out, &self.results.borrow(), self.wanted, self.force)
+    }
+}
+
 /// Runs `step(i)` for each item `names[i]` (`what`: `frame`, `image`), printing its message or
-/// its error (then skipping it) above the progress bar; then `finish`, and the summary of what
-/// was written into `out`. Success when no item failed, the first error when all did,
-/// [`EXIT_SOME_FRAMES_FAILED`] otherwise.
+/// its error (then skipping it) above the progress bar; then writes the `results` and the
+/// summary of what was written into `results.out`. Success when no item failed, the first
+/// error when all did, [`EXIT_SOME_FRAMES_FAILED`] otherwise.
 pub fn for_each(
     names: &[String],
     what: &str,
-    out: &Path,
     mut step: impl FnMut(usize) -> Result<String>,
-    finish: impl FnOnce() -> Result<()>,
+    results: ResultsFile<'_>,
 ) -> Result<u8> {
+    let out = results.out;
     let n = names.len();
     let mut failed: Vec<(String, Error)> = Vec::new();
     let start = Instant::now();
@@ -37,7 +58,7 @@ pub fn for_each(
         progress.update(i + 1, start);
     }
     progress.finish();
-    finish()?;
+    results.write()?;
     let ok = n - failed.len();
     eprintln!(
         "{ok} of {n} {what}s written to {} ({:.2} {what}s/s)",
@@ -56,6 +77,15 @@ pub fn for_each(
         );
         Ok(EXIT_SOME_FRAMES_FAILED)
     }
+}
+
+/// Runs the one item of a set of one: `step(0)`, then writes the `results`, then its message.
+/// Its error is the command's.
+pub fn one(mut step: impl FnMut(usize) -> Result<String>, results: ResultsFile<'_>) -> Result<u8> {
+    let message = step(0)?;
+    results.write()?;
+    eprintln!("{message}");
+    Ok(EXIT_OK)
 }
 
 /// Writes the set's COCO results to `out/results.json` when `wanted` (replacing it with

@@ -3,7 +3,7 @@
 //! paper's own setting, beside the paper's figures; `--tabletop` for the small tabletop scenes
 //! at 1-3 m.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::cli::exit_codes::EXIT_OK;
@@ -12,13 +12,15 @@ use seg3d::demo::{DetectionCounts, ErrorSummary, FalseDetection, ObjectRow, Scen
 use seg3d::outputs::{self, CloudFormat, CloudOptions, DetectionRecord};
 use seg3d::pipeline::{Timings, ms};
 use seg3d::synth::Preset;
-use seg3d::{Backend, Error, Pipeline, Result, inputs, models};
-use seg3d_lift::{LiftedFrame, OutlierFilter, lift_frame};
-use seg3d_synth::SizeMode;
+use seg3d::{Backend, Error, Frame, Pipeline, Result, inputs, models};
+use seg3d_core::Instances;
+use seg3d_lift::{LiftConfig, LiftedFrame, OutlierFilter, lift_frame};
+use seg3d_synth::{GroundTruth, SizeMode};
 
 use super::flags::{DepthFlags, DetectorFlags, ModelFlags, parse_backend, parse_count_range, parse_size};
-use super::output::{print_timings, process_frame, write_frame};
+use super::output::{prepare_out, process_frame, write_frame};
 use super::synth::SizesArg;
+use super::table::print_timings;
 
 #[derive(Args)]
 pub struct DemoArgs {
@@ -103,56 +105,27 @@ struct SceneRows {
     score: SceneScore,
 }
 
+/// What one scene gave: the instances lifted (the model's, or the true masks), the lifted frame
+/// and its timings.
+struct SceneRun {
+    instances: Instances,
+    lifted: LiftedFrame,
+    timings: Timings,
+}
+
 pub fn demo(a: DemoArgs) -> Result<u8> {
     let paper = a.paper || !a.tabletop;
     let lift_config = a.depth_flags.lift_config()?;
     outputs::check_output_dir(&a.out, a.force)?;
-    let default_model = if paper { models::PAPER_MODEL } else { models::DEMO_MODEL };
-    let weights = match (&a.weights, a.true_masks) {
-        (Some(w), _) => {
-            inputs::exists(w, "weights file")?;
-            w.clone()
-        }
-        (None, false) => models::find(default_model)?,
-        (None, true) => PathBuf::from(default_model),
-    };
+    let weights = demo_weights(&a, paper)?;
     let count = a.scenes.unwrap_or(if paper { 10 } else { 1 });
     if count == 0 {
-        return Err(Error::invalid_option("`scenes` 0: run at least one scene"));
+        return Err(Error::invalid_option("--scenes 0: run at least one scene"));
     }
-    outputs::prepare_dir(&a.out, a.force)?;
-    let scene_dirs = match &a.scene {
-        Some(dir) => vec![dir.clone()],
-        None => {
-            let tabletop = a.tabletop;
-            let opts = seg3d::synth::SynthOptions {
-                out: a.out.join("scenes"),
-                seed: a.seed,
-                count,
-                first: a.index,
-                preset: if paper { Preset::Paper } else { Preset::Tabletop },
-                size: a.size.or(tabletop.then_some((320, 240))),
-                objects: a.objects.or(tabletop.then_some((1, 8))),
-                distance: a.distance.as_ref().map(|d| (d[0], d[1])).or(tabletop.then_some((1.0, 3.0))),
-                sizes: a.sizes.map(SizeMode::from).unwrap_or(if paper { SizeMode::Paper } else { SizeMode::Random }),
-                noise: !a.no_noise,
-                force: a.force,
-                ..Default::default()
-            };
-            seg3d::synth::run(&opts)?
-        }
-    };
-    let detector = DetectorFlags {
-        backend: a.backend,
-        device: a.device.clone(),
-        score_thresh: Some(a.score_thresh),
-        subdivision_steps: None,
-        min_size: None,
-        max_size: None,
-    };
-    let flags = ModelFlags::for_weights(weights.clone(), detector);
+    prepare_out(&a.out, a.force)?;
+    let scene_dirs = demo_scenes(&a, paper, count)?;
+    let flags = ModelFlags::for_weights(weights.clone(), demo_detector(&a));
     let pipeline = if a.true_masks { None } else { Some(Pipeline::new(flags.load()?, lift_config.clone())?) };
-    let opts = CloudOptions { format: CloudFormat::Ply, ascii: false };
     let mut scenes = Vec::new();
     let mut first_detections = None;
     let mut first_timings = Timings::default();
@@ -166,81 +139,24 @@ pub fn demo(a: DemoArgs) -> Result<u8> {
         let read_ms = ms(t0);
         // The first scene's outputs are written as `seg3d run` writes them.
         let write = k == 0;
-        let (masks, lifted, detections, timings): (Vec<Vec<bool>>, LiftedFrame, _, Timings) = match &pipeline {
-            None => {
-                let instances = inputs::masks_from_label_png(&scene_dir.join("labels.png"), &camera, &gt.class_names)?;
-                let t1 = Instant::now();
-                let lifted =
-                    lift_frame(&frame.camera, &frame.depth, Some(frame.color.view()), &instances, &lift_config)?;
-                let mut timings = Timings { read_ms, lift_ms: ms(t1), ..Timings::default() };
-                let masks: Vec<Vec<bool>> = instances.iter().map(|i| i.mask.as_slice().to_vec()).collect();
-                if write {
-                    written = write_frame(&a.out, &frame, &lifted, None, masks.clone(), None, opts, &mut timings)?;
-                }
-                (masks, lifted, None, timings)
-            }
-            Some(pipeline) => {
-                let res = if write {
-                    let (res, n) = process_frame(pipeline, &flags, frame.clone(), read_ms, &a.out, opts)?;
-                    written = n;
-                    res
-                } else {
-                    let mut res = pipeline.process(&frame)?;
-                    res.timings.read_ms = read_ms;
-                    res
-                };
-                let masks: Vec<Vec<bool>> = res.detections.iter().map(|d| d.mask.binary()).collect();
-                (masks, res.lifted, Some(res.detections), res.timings)
-            }
+        let out = write.then_some(a.out.as_path());
+        let run = match &pipeline {
+            None => lift_true_masks(scene_dir, &gt, &frame, &lift_config, read_ms, out, &mut written)?,
+            Some(pipeline) => detect_and_lift(pipeline, &flags, &frame, read_ms, out, &mut written)?,
         };
         if write {
-            let figure = seg3d::size_figure::size_figure(&frame.color, &frame.camera, &lifted)?;
+            let figure = seg3d::size_figure::size_figure(&frame.color, &frame.camera, &run.lifted)?;
             outputs::save_png(&a.out.join("sizes.png"), &figure)?;
             written += 1;
-            first_timings = timings;
+            first_timings = run.timings;
+            first_detections = pipeline.is_some().then(|| DetectionRecord::all(&run.instances));
         }
-        let scored = seg3d::demo::score(&gt, &labels, &masks, &lifted);
+        let scored = seg3d::demo::score(&gt, &labels, &run.instances, &run.lifted);
         if scene_dirs.len() == 1 {
-            let what = match &detections {
-                Some(d) => format!(
-                    "{} on {}: {} detection{} with score >= {}",
-                    weights.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
-                    a.backend,
-                    d.len(),
-                    if d.len() == 1 { "" } else { "s" },
-                    a.score_thresh
-                ),
-                None => "the ground-truth masks".into(),
-            };
-            println!(
-                "scene {} (seed {}, index {}): {} objects, camera {:.2} m from the table; {what}",
-                scene_dir.display(),
-                gt.seed,
-                gt.index,
-                gt.objects.len(),
-                gt.camera_pose.distance_m
-            );
-            print!("{}", seg3d::demo::table(&scored));
+            let detections = pipeline.is_some().then_some(run.instances.len());
+            print_scene_table(&a, &weights, scene_dir, &gt, detections, &scored);
         } else {
-            let c = DetectionCounts::of([&scored]);
-            let s = ErrorSummary::of(&scored.objects, |_| true);
-            println!(
-                "scene {} ({:.2} m): matched {} of {} objects, {} false detection{}{}",
-                scene_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
-                gt.camera_pose.distance_m,
-                c.matched,
-                c.objects,
-                c.false_detections,
-                if c.false_detections == 1 { "" } else { "s" },
-                s.map(|s| format!(", median |W,H error| {:.1} mm ({:.2} px)", s.median_mm, s.median_px))
-                    .unwrap_or_default()
-            );
-            for f in &scored.false_detections {
-                print!("  {}", seg3d::demo::false_detection_line(f));
-            }
-        }
-        if k == 0 {
-            first_detections = detections.as_deref().map(DetectionRecord::all);
+            print_scene_line(scene_dir, &gt, &scored);
         }
         scenes.push(SceneRows {
             scene: scene_dir.display().to_string(),
@@ -251,11 +167,173 @@ pub fn demo(a: DemoArgs) -> Result<u8> {
         });
     }
     let all: Vec<ObjectRow> = scenes.iter().flat_map(|s| s.score.objects.iter().cloned()).collect();
-    let masks_what = if a.true_masks {
+    print_summary(&a, paper, &weights, &scenes, &all);
+    print_timings(&first_timings);
+    let report = demo_report(&a, &weights, &lift_config, first_detections, &scenes, &all);
+    outputs::write_json(&a.out.join("demo.json"), &report)?;
+    eprintln!("wrote {} files and demo.json to {}", written, a.out.display());
+    Ok(EXIT_OK)
+}
+
+/// The weights the demo runs: `--weights`, or the shipped model of its setting.
+fn demo_weights(a: &DemoArgs, paper: bool) -> Result<PathBuf> {
+    let default_model = if paper { models::PAPER_MODEL } else { models::DEMO_MODEL };
+    Ok(match (&a.weights, a.true_masks) {
+        (Some(w), _) => {
+            inputs::exists(w, "weights file")?;
+            w.clone()
+        }
+        (None, false) => models::find(default_model)?,
+        (None, true) => PathBuf::from(default_model),
+    })
+}
+
+/// The scene folders: `--scene`, or `count` scenes generated into `out/scenes`.
+fn demo_scenes(a: &DemoArgs, paper: bool, count: u64) -> Result<Vec<PathBuf>> {
+    if let Some(dir) = &a.scene {
+        return Ok(vec![dir.clone()]);
+    }
+    let tabletop = a.tabletop;
+    let opts = seg3d::synth::SynthOptions {
+        out: a.out.join("scenes"),
+        seed: a.seed,
+        count,
+        first: a.index,
+        preset: if paper { Preset::Paper } else { Preset::Tabletop },
+        size: a.size.or(tabletop.then_some((320, 240))),
+        objects: a.objects.or(tabletop.then_some((1, 8))),
+        distance: a.distance.as_ref().map(|d| (d[0], d[1])).or(tabletop.then_some((1.0, 3.0))),
+        sizes: a.sizes.map(SizeMode::from).unwrap_or(if paper { SizeMode::Paper } else { SizeMode::Random }),
+        noise: !a.no_noise,
+        force: a.force,
+        ..Default::default()
+    };
+    seg3d::synth::run(&opts)
+}
+
+/// The detector options of the demo's flags.
+fn demo_detector(a: &DemoArgs) -> DetectorFlags {
+    DetectorFlags {
+        backend: a.backend,
+        device: a.device.clone(),
+        score_thresh: Some(a.score_thresh),
+        subdivision_steps: None,
+        min_size: None,
+        max_size: None,
+    }
+}
+
+const DEMO_CLOUDS: CloudOptions = CloudOptions { format: CloudFormat::Ply, ascii: false };
+
+/// Lifts the scene's true masks (its label image); with `out`, writes what `seg3d run` writes
+/// there and adds the files to `written`.
+fn lift_true_masks(
+    scene_dir: &Path,
+    gt: &GroundTruth,
+    frame: &Frame,
+    lift_config: &LiftConfig,
+    read_ms: f64,
+    out: Option<&Path>,
+    written: &mut usize,
+) -> Result<SceneRun> {
+    let instances = inputs::masks_from_label_png(&scene_dir.join("labels.png"), &frame.camera, &gt.class_names)?;
+    let t1 = Instant::now();
+    let lifted = lift_frame(&frame.camera, &frame.depth, Some(frame.color.view()), instances.as_slice(), lift_config)?;
+    let mut timings = Timings { read_ms, lift_ms: ms(t1), ..Timings::default() };
+    if let Some(dir) = out {
+        *written = write_frame(dir, frame, &instances, &lifted, None, DEMO_CLOUDS, &mut timings)?;
+    }
+    Ok(SceneRun { instances, lifted, timings })
+}
+
+/// Detects and lifts the scene with the model; with `out`, writes what `seg3d run` writes there
+/// and adds the files to `written`.
+fn detect_and_lift(
+    pipeline: &Pipeline,
+    flags: &ModelFlags,
+    frame: &Frame,
+    read_ms: f64,
+    out: Option<&Path>,
+    written: &mut usize,
+) -> Result<SceneRun> {
+    let res = match out {
+        Some(dir) => {
+            let (res, n) = process_frame(pipeline, flags, frame.clone(), read_ms, (dir, None), DEMO_CLOUDS)?;
+            *written = n;
+            res
+        }
+        None => {
+            let mut res = pipeline.process(frame)?;
+            res.timings.read_ms = read_ms;
+            res
+        }
+    };
+    Ok(SceneRun { instances: res.instances, lifted: res.lifted, timings: res.timings })
+}
+
+/// The table of one scene run alone: what found the masks (`detections`: how many the model
+/// found, `None` for the true masks), then each object's true and measured sizes.
+fn print_scene_table(
+    a: &DemoArgs,
+    weights: &Path,
+    scene_dir: &Path,
+    gt: &GroundTruth,
+    detections: Option<usize>,
+    scored: &SceneScore,
+) {
+    let what = match detections {
+        Some(n) => format!(
+            "{} on {}: {} detection{} with score >= {}",
+            weights.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+            a.backend,
+            n,
+            if n == 1 { "" } else { "s" },
+            a.score_thresh
+        ),
+        None => "the ground-truth masks".into(),
+    };
+    println!(
+        "scene {} (seed {}, index {}): {} objects, camera {:.2} m from the table; {what}",
+        scene_dir.display(),
+        gt.seed,
+        gt.index,
+        gt.objects.len(),
+        gt.camera_pose.distance_m
+    );
+    print!("{}", seg3d::demo::table(scored));
+}
+
+/// One scene's line among several: matched objects, false detections and the median error.
+fn print_scene_line(scene_dir: &Path, gt: &GroundTruth, scored: &SceneScore) {
+    let c = DetectionCounts::of([scored]);
+    let s = ErrorSummary::of(&scored.objects, |_| true);
+    println!(
+        "scene {} ({:.2} m): matched {} of {} objects, {} false detection{}{}",
+        scene_dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+        gt.camera_pose.distance_m,
+        c.matched,
+        c.objects,
+        c.false_detections,
+        if c.false_detections == 1 { "" } else { "s" },
+        s.map(|s| format!(", median |W,H error| {:.1} mm ({:.2} px)", s.median_mm, s.median_px)).unwrap_or_default()
+    );
+    for f in &scored.false_detections {
+        print!("  {}", seg3d::demo::false_detection_line(f));
+    }
+}
+
+/// What found the masks, as the summary names it.
+fn masks_what(a: &DemoArgs, weights: &Path) -> String {
+    if a.true_masks {
         "true masks".to_string()
     } else {
         weights.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
-    };
+    }
+}
+
+/// The summary over several scenes, and the paper's Table 2 beside seg3d's in its setting.
+fn print_summary(a: &DemoArgs, paper: bool, weights: &Path, scenes: &[SceneRows], all: &[ObjectRow]) {
+    let masks_what = masks_what(a, weights);
     let counts = DetectionCounts::of(scenes.iter().map(|s| &s.score));
     if scenes.len() > 1 {
         println!(
@@ -264,56 +342,65 @@ pub fn demo(a: DemoArgs) -> Result<u8> {
             if a.no_noise { "off" } else { "on" },
             counts.line()
         );
-        print!("{}", ErrorSummary::line("unoccluded", ErrorSummary::of(&all, ObjectRow::unoccluded)));
-        print!("{}", ErrorSummary::line("occluded or truncated", ErrorSummary::of(&all, |r| !r.unoccluded())));
+        print!("{}", ErrorSummary::line("unoccluded", ErrorSummary::of(all, ObjectRow::unoccluded)));
+        print!("{}", ErrorSummary::line("occluded or truncated", ErrorSummary::of(all, |r| !r.unoccluded())));
     }
     if paper {
         println!("the paper's Table 2 beside seg3d's (unoccluded objects of {} scenes, {masks_what}):", scenes.len());
-        print!("{}", seg3d::demo::paper_table(&all));
+        print!("{}", seg3d::demo::paper_table(all));
     }
-    print_timings(&first_timings);
-    #[derive(serde::Serialize)]
-    struct DemoReport<'a> {
-        masks: &'static str,
-        weights: Option<String>,
-        score_thresh: Option<f32>,
-        noise: bool,
-        /// The first scene's detections.
-        detections: Option<Vec<DetectionRecord>>,
-        filter: OutlierFilter,
-        match_iou: f64,
-        unoccluded_share: f64,
-        unoccluded: Option<ErrorSummary>,
-        occluded: Option<ErrorSummary>,
-        /// Objects matched and detections matched to none, every scene together.
-        counts: DetectionCounts,
-        recall: Option<f64>,
-        precision: Option<f64>,
-        /// Every scene's false detections, in order.
-        false_detections: Vec<FalseDetection>,
-        scenes: &'a [SceneRows],
-        /// Every scene's rows, in order (the first scene's alone when there is one).
-        objects: &'a [ObjectRow],
-    }
-    let report = DemoReport {
+}
+
+/// `demo.json`.
+#[derive(serde::Serialize)]
+struct DemoReport<'a> {
+    masks: &'static str,
+    weights: Option<String>,
+    score_thresh: Option<f32>,
+    noise: bool,
+    /// The first scene's detections.
+    detections: Option<Vec<DetectionRecord>>,
+    filter: OutlierFilter,
+    match_iou: f64,
+    unoccluded_share: f64,
+    unoccluded: Option<ErrorSummary>,
+    occluded: Option<ErrorSummary>,
+    /// Objects matched and detections matched to none, every scene together.
+    counts: DetectionCounts,
+    recall: Option<f64>,
+    precision: Option<f64>,
+    /// Every scene's false detections, in order.
+    false_detections: Vec<FalseDetection>,
+    scenes: &'a [SceneRows],
+    /// Every scene's rows, in order (the first scene's alone when there is one).
+    objects: &'a [ObjectRow],
+}
+
+fn demo_report<'a>(
+    a: &DemoArgs,
+    weights: &Path,
+    lift_config: &LiftConfig,
+    detections: Option<Vec<DetectionRecord>>,
+    scenes: &'a [SceneRows],
+    all: &'a [ObjectRow],
+) -> DemoReport<'a> {
+    let counts = DetectionCounts::of(scenes.iter().map(|s| &s.score));
+    DemoReport {
         masks: if a.true_masks { "ground truth" } else { "model" },
         weights: (!a.true_masks).then(|| weights.display().to_string()),
         score_thresh: (!a.true_masks).then_some(a.score_thresh),
         noise: !a.no_noise,
-        detections: first_detections,
+        detections,
         filter: lift_config.filter,
         match_iou: seg3d::demo::MATCH_IOU,
         unoccluded_share: seg3d::demo::UNOCCLUDED_SHARE,
-        unoccluded: ErrorSummary::of(&all, ObjectRow::unoccluded),
-        occluded: ErrorSummary::of(&all, |r| !r.unoccluded()),
+        unoccluded: ErrorSummary::of(all, ObjectRow::unoccluded),
+        occluded: ErrorSummary::of(all, |r| !r.unoccluded()),
         counts,
         recall: counts.recall(),
         precision: counts.precision(),
         false_detections: scenes.iter().flat_map(|s| s.score.false_detections.iter().cloned()).collect(),
-        scenes: &scenes,
-        objects: &all,
-    };
-    outputs::write_json(&a.out.join("demo.json"), &report)?;
-    eprintln!("wrote {} files and demo.json to {}", written, a.out.display());
-    Ok(EXIT_OK)
+        scenes,
+        objects: all,
+    }
 }

@@ -2,6 +2,7 @@
 //! per image `detections.json` (masks as COCO RLE), `instances.png` and `overlay.png`, and
 //! with `--results coco` one COCO results file for the set.
 
+use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -9,14 +10,15 @@ use crate::cli::exit_codes::EXIT_OK;
 use clap::Args;
 use seg3d::categories::Categories;
 use seg3d::outputs::{self, DetectionRecord};
-use seg3d::pipeline::{instances_of, ms};
+use seg3d::pipeline::ms;
 use seg3d::{Frame, Pipeline, Result, inputs, render};
+use seg3d_core::Instances;
 use seg3d_core::{Camera, DepthImage};
 use seg3d_lift::LiftConfig;
-use seg3d_model::Detection;
 
-use super::batch;
+use super::batch::{self, ResultsFile};
 use super::flags::{MaskFlags, ModelFlags};
+use super::output::prepare_out;
 
 #[derive(Args)]
 pub struct DetectArgs {
@@ -68,50 +70,53 @@ fn write_image(
     a: &DetectArgs,
     path: &Path,
     frame: &Frame,
-    detections: &[Detection],
+    detected: &Detected,
     categories: &Categories,
-    detect_ms: f64,
     dir: &Path,
 ) -> Result<()> {
     let (w, h) = (frame.color.width(), frame.color.height());
-    let masks: Vec<Vec<bool>> = detections.iter().map(|d| d.mask.binary()).collect();
-    let items: Vec<render::OverlayItem<'_>> = detections
-        .iter()
-        .zip(&masks)
-        .enumerate()
-        .map(|(i, (d, m))| render::OverlayItem {
-            mask: m,
-            bbox: Some(d.bbox),
-            label: format!("{i} {} {:.2}", d.class_name, d.score),
-        })
-        .collect();
+    let items = render::overlay_items(&detected.instances, true);
     outputs::save_png(&dir.join("overlay.png"), &render::overlay(w, h, frame.color.as_bytes(), &items))?;
-    outputs::write_masks(dir, w, h, &instances_of(detections, frame)?, a.masks.mask_pngs)?;
+    outputs::write_masks(dir, &detected.instances, a.masks.mask_pngs)?;
     let report = DetectReport {
         image: path.display().to_string(),
         width: w,
         height: h,
         backend: a.model.detector.backend.to_string(),
         weights: a.model.weights.display().to_string(),
-        detections: DetectionRecord::all_with(detections, categories),
-        detect_ms,
+        detections: DetectionRecord::all_with(&detected.instances, categories),
+        detect_ms: detected.detect_ms,
     };
     outputs::write_json(&dir.join("detections.json"), &report)
 }
 
-fn print_detections(detections: &[Detection], detect_ms: f64) {
+/// What the detector found in one image, and how long it took.
+struct Detected {
+    instances: Instances,
+    detect_ms: f64,
+}
+
+impl Detected {
+    fn on(pipeline: &Pipeline, frame: &Frame) -> Result<Detected> {
+        let t0 = Instant::now();
+        let instances = pipeline.detect(frame)?;
+        Ok(Detected { instances, detect_ms: ms(t0) })
+    }
+}
+
+fn print_detections(detected: &Detected) {
     println!("{:>3}  {:<16} {:>6} {:>8}  {:>28}", "#", "class", "score", "mask px", "box (x0, y0, x1, y1)");
-    for (i, d) in detections.iter().enumerate() {
-        let b = d.bbox;
+    for (i, d) in detected.instances.iter().enumerate() {
+        let b = d.bbox.unwrap_or_default();
         println!(
             "{i:>3}  {:<16} {:>6.3} {:>8}  {:>28}",
             d.class_name,
             d.score,
-            d.mask.area(),
+            d.mask.count(),
             format!("{:.0}, {:.0}, {:.0}, {:.0}", b[0], b[1], b[2], b[3])
         );
     }
-    println!("detect: {detect_ms:.0} ms");
+    println!("detect: {:.0} ms", detected.detect_ms);
 }
 
 pub fn detect(a: DetectArgs) -> Result<u8> {
@@ -127,47 +132,34 @@ pub fn detect(a: DetectArgs) -> Result<u8> {
     let model = a.model.load()?;
     let categories = Categories::of_model(model.config());
     let pipeline = Pipeline::new(model, LiftConfig::default())?.with_classes(a.model.classes.clone());
-    outputs::prepare_dir(&a.out, a.force)?;
+    prepare_out(&a.out, a.force)?;
     let mut results = Vec::new();
 
     if let Some(frame) = first {
-        let t0 = Instant::now();
-        let detections = pipeline.detect(&frame)?;
-        let detect_ms = ms(t0);
-        write_image(&a, &paths[0], &frame, &detections, &categories, detect_ms, &a.out)?;
-        results.extend(coco(0, &frame, &detections, &categories));
-        print_detections(&detections, detect_ms);
-        write_results(&a, &results)?;
+        let detected = Detected::on(&pipeline, &frame)?;
+        write_image(&a, &paths[0], &frame, &detected, &categories, &a.out)?;
+        results.extend(coco(0, &detected.instances, &categories));
+        print_detections(&detected);
+        batch::write_results(&a.out, &results, a.masks.results.is_some(), a.force)?;
         eprintln!("wrote overlay.png, instances.png and detections.json to {}", a.out.display());
         return Ok(EXIT_OK);
     }
 
-    let results = std::cell::RefCell::new(results);
+    let results = RefCell::new(results);
     let step = |i: usize| -> Result<String> {
         let frame = read_image(&paths[i])?;
-        let t0 = Instant::now();
-        let detections = pipeline.detect(&frame)?;
-        let detect_ms = ms(t0);
+        let detected = Detected::on(&pipeline, &frame)?;
         let dir = a.out.join(outputs::file_safe_keep_case(&names[i]));
-        outputs::prepare_dir(&dir, a.force)?;
-        write_image(&a, &paths[i], &frame, &detections, &categories, detect_ms, &dir)?;
-        results.borrow_mut().extend(coco(i as u64, &frame, &detections, &categories));
-        Ok(format!("{} detections", detections.len()))
+        prepare_out(&dir, a.force)?;
+        write_image(&a, &paths[i], &frame, &detected, &categories, &dir)?;
+        results.borrow_mut().extend(coco(i as u64, &detected.instances, &categories));
+        Ok(format!("{} detections", detected.instances.len()))
     };
-    batch::for_each(&names, "image", &a.out, step, || write_results(&a, &results.borrow()))
+    let file = ResultsFile { out: &a.out, results: &results, wanted: a.masks.results.is_some(), force: a.force };
+    batch::for_each(&names, "image", step, file)
 }
 
 /// The COCO results of one image.
-pub fn coco(
-    image_id: u64,
-    frame: &Frame,
-    detections: &[Detection],
-    categories: &Categories,
-) -> Vec<seg3d_eval::CocoResult> {
-    let (w, h) = (frame.color.width(), frame.color.height());
-    seg3d::eval::results_from_detections(image_id, w, h, detections, |d| Some(categories.id(&d.class_name))).0
-}
-
-fn write_results(a: &DetectArgs, results: &[seg3d_eval::CocoResult]) -> Result<()> {
-    batch::write_results(&a.out, results, a.masks.results.is_some(), a.force)
+pub fn coco(image_id: u64, instances: &Instances, categories: &Categories) -> Vec<seg3d_eval::CocoResult> {
+    seg3d::eval::results_from_instances(image_id, instances, |d| Some(categories.id(&d.class_name))).0
 }

@@ -68,13 +68,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
             let camera = inputs::read_camera(&dir.join("camera.json"))?;
             let frame = inputs::read_frame(&dir.join("color.png"), &dir.join("depth.png"), &camera, None)?;
             let dets = pipeline.detect(&frame)?;
-            let (r, d) = seg3d::eval::results_from_detections(
-                img.id,
-                camera.width,
-                camera.height,
-                &dets,
-                seg3d::eval::synth_category,
-            );
+            let (r, d) = seg3d::eval::results_from_instances(img.id, &dets, seg3d::eval::synth_category);
             eprintln!("{}: {} detections, {} of the scenes' classes", img.name, dets.len(), r.len());
             results.extend(r);
             dropped += d;

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use clap::{Args, ValueEnum};
-use seg3d::frames::FrameSources;
+use seg3d::coordinate_frames::PoseSources;
 use seg3d::outputs::{CloudFormat, CloudOptions};
 use seg3d::pipeline::{self, ModelOptions, ms};
 use seg3d::{Backend, Error, Result, backend};
@@ -146,8 +146,8 @@ pub struct PoseFlags {
 
 impl PoseFlags {
     /// The frames these flags ask for, their files read.
-    pub fn sources(&self) -> Result<FrameSources> {
-        FrameSources::load(self.poses.as_deref(), self.extrinsics.as_deref(), self.max_time_difference_s)
+    pub fn sources(&self) -> Result<PoseSources> {
+        PoseSources::load(self.poses.as_deref(), self.extrinsics.as_deref(), self.max_time_difference_s)
     }
 }
 

@@ -10,7 +10,8 @@ use seg3d::{Result, inputs, outputs};
 use seg3d_lift::lift_frame;
 
 use super::flags::{DepthFlags, OutFlags};
-use super::output::{print_table, print_timings, write_frame};
+use super::output::{prepare_out, write_frame};
+use super::table::{print_table, print_timings};
 
 #[derive(Args)]
 pub struct LiftArgs {
@@ -50,12 +51,11 @@ pub fn lift(a: LiftArgs) -> Result<u8> {
     let read_ms = ms(t0);
     outputs::check_output_dir(&a.out.out, a.out.force)?;
     let t1 = Instant::now();
-    let lifted = lift_frame(&frame.camera, &frame.depth, Some(frame.color.view()), &instances, &config)?;
+    let lifted = lift_frame(&frame.camera, &frame.depth, Some(frame.color.view()), instances.as_slice(), &config)?;
     let mut timings = Timings { read_ms, lift_ms: ms(t1), ..Timings::default() };
-    outputs::prepare_dir(&a.out.out, a.out.force)?;
-    let masks = instances.iter().map(|i| i.mask.as_slice().to_vec()).collect();
-    let written = write_frame(&a.out.out, &frame, &lifted, None, masks, None, a.out.cloud_options(), &mut timings)?;
-    print_table(&lifted, None);
+    prepare_out(&a.out.out, a.out.force)?;
+    let written = write_frame(&a.out.out, &frame, &instances, &lifted, None, a.out.cloud_options(), &mut timings)?;
+    print_table(&lifted, false);
     print_timings(&timings);
     eprintln!("wrote {} files to {}", written, a.out.out.display());
     Ok(EXIT_OK)

@@ -17,3 +17,4 @@ pub mod output;
 pub mod progress;
 pub mod run;
 pub mod synth;
+pub mod table;

@@ -1,21 +1,24 @@
 //! `seg3d run`: detect and lift one frame, a list of frames or a sequence, the model loaded
 //! once.
 
+use std::cell::RefCell;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use crate::cli::exit_codes::EXIT_OK;
 use clap::Args;
 use seg3d::categories::Categories;
+use seg3d::coordinate_frames::{CoordinateFrame, PoseSources};
 use seg3d::inputs::{self, FramePaths};
 use seg3d::outputs::{self, FrameOptions};
 use seg3d::pipeline::ms;
-use seg3d::{Error, Pipeline, Result};
-use seg3d_io::{FrameRef, timestamp_from_file_name};
+use seg3d::{Error, Frame, Pipeline, Result};
+use seg3d_core::Camera;
+use seg3d_io::{FramePosition, timestamp_from_file_name};
 
-use super::batch;
+use super::batch::{self, ResultsFile};
 use super::flags::{DepthFlags, MaskFlags, ModelFlags, OutFlags, PoseFlags};
-use super::output::{print_table, print_timings, process_frame};
+use super::output::{prepare_out, process_frame};
+use super::table::{print_table, print_timings};
 
 #[derive(Args)]
 pub struct RunArgs {
@@ -68,72 +71,91 @@ fn frame_list(a: &RunArgs) -> Result<Vec<FramePaths>> {
     }
 }
 
-/// Where frame `index` of the list stands in time: the associations file's colour time, else
-/// the time in its colour file's name (TUM names files by it).
-fn frame_ref(a: &RunArgs, index: usize, fp: &FramePaths) -> FrameRef {
-    let timestamp = if a.associations.is_some() { fp.name.parse().ok() } else { None };
-    FrameRef { index, timestamp: timestamp.or_else(|| timestamp_from_file_name(&fp.color)) }
+/// One frame read, with its place in the sequence and the coordinate frames it is written in.
+struct ReadFrame {
+    frame: Frame,
+    position: FramePosition,
+    targets: Vec<CoordinateFrame>,
+    read_ms: f64,
+}
+
+/// What a run reads: the camera, the frames and where their poses come from.
+struct RunInputs {
+    camera: Camera,
+    frames: Vec<FramePaths>,
+    sources: PoseSources,
+    depth_scale: Option<f64>,
+    by_association: bool,
+    /// One frame named by --color/--depth: its outputs go to --out itself.
+    single: bool,
+}
+
+impl RunInputs {
+    fn of(a: &RunArgs) -> Result<RunInputs> {
+        let camera = inputs::read_camera(&a.camera)?;
+        let frames = frame_list(a)?;
+        let single = a.sequence.is_none() && a.associations.is_none() && frames.len() == 1;
+        let sources = a.poses.sources()?;
+        let (depth_scale, by_association) = (a.depth_flags.depth_scale, a.associations.is_some());
+        Ok(RunInputs { camera, frames, sources, depth_scale, by_association, single })
+    }
+
+    /// Frame `index`: read, placed in time (the associations file's colour time, else the time
+    /// in its colour file's name, as TUM names files) and given its coordinate frames.
+    fn read(&self, index: usize) -> Result<ReadFrame> {
+        let t0 = Instant::now();
+        let fp = &self.frames[index];
+        let frame = inputs::read_frame(&fp.color, &fp.depth, &self.camera, self.depth_scale)?;
+        let timestamp = if self.by_association { fp.name.parse().ok() } else { None };
+        let position = FramePosition { index, timestamp: timestamp.or_else(|| timestamp_from_file_name(&fp.color)) };
+        let targets = self.sources.frames_of(&position)?;
+        Ok(ReadFrame { frame, position, targets, read_ms: ms(t0) })
+    }
+
+    /// The frames' names (their output folders).
+    fn names(&self) -> Vec<String> {
+        self.frames.iter().map(|f| f.name.clone()).collect()
+    }
 }
 
 pub fn run(a: RunArgs) -> Result<u8> {
     let lift_config = a.depth_flags.lift_config()?;
-    let camera = inputs::read_camera(&a.camera)?;
-    let frames = frame_list(&a)?;
-    let sources = a.poses.sources()?;
-    let single = a.sequence.is_none() && a.associations.is_none() && frames.len() == 1;
-    // Check the inputs of a single frame (and its pose) before the (slow) model load.
-    let t_read = Instant::now();
-    let first = if single {
-        let f = &frames[0];
-        let frame = inputs::read_frame(&f.color, &f.depth, &camera, a.depth_flags.depth_scale)?;
-        Some((frame, sources.frames_of(&frame_ref(&a, 0, f))?))
-    } else {
-        None
-    };
-    let read_ms = ms(t_read);
+    let run = RunInputs::of(&a)?;
+    // A single frame (and its pose) is read before the (slow) model load, so that a bad file
+    // fails fast.
+    let mut first = if run.single { Some(run.read(0)?) } else { None };
     outputs::check_output_dir(&a.out.out, a.out.force)?;
     let model = a.model.load()?;
     let categories = Categories::of_model(model.config());
     let pipeline = Pipeline::new(model, lift_config)?.with_classes(a.model.classes.clone());
-    outputs::prepare_dir(&a.out.out, a.out.force)?;
-    let options = |fr: &FrameRef, targets| FrameOptions {
-        cloud: a.out.cloud_options(),
-        mask_pngs: a.masks.mask_pngs,
-        frames: targets,
-        stamp: fr.timestamp,
-        categories: Some(categories.clone()),
-    };
-    let mut results = Vec::new();
-
-    if let Some((frame, targets)) = first {
-        let fr = frame_ref(&a, 0, &frames[0]);
-        let (res, written) =
-            process_frame(&pipeline, &a.model, frame.clone(), read_ms, &a.out.out, options(&fr, targets))?;
-        results.extend(super::detect::coco(0, &frame, &res.detections, &categories));
-        print_table(&res.lifted, Some(&res.detections));
-        print_timings(&res.timings);
-        write_results(&a, &results)?;
-        eprintln!("wrote {} files to {}", written, a.out.out.display());
-        return Ok(EXIT_OK);
-    }
-
-    let names: Vec<String> = frames.iter().map(|f| f.name.clone()).collect();
-    let results = std::cell::RefCell::new(results);
+    prepare_out(&a.out.out, a.out.force)?;
+    let results = RefCell::new(Vec::new());
     let step = |i: usize| -> Result<String> {
-        let fp = &frames[i];
-        let t0 = Instant::now();
-        let frame = inputs::read_frame(&fp.color, &fp.depth, &camera, a.depth_flags.depth_scale)?;
-        let fr = frame_ref(&a, i, fp);
-        let targets = sources.frames_of(&fr)?;
-        let dir = a.out.out.join(outputs::file_safe_keep_case(&fp.name));
-        outputs::prepare_dir(&dir, a.out.force)?;
-        let (res, _) = process_frame(&pipeline, &a.model, frame.clone(), ms(t0), &dir, options(&fr, targets))?;
-        results.borrow_mut().extend(super::detect::coco(i as u64, &frame, &res.detections, &categories));
+        let read = match first.take() {
+            Some(read) => read,
+            None => run.read(i)?,
+        };
+        let (dir, fresh) = match run.single {
+            true => (a.out.out.clone(), None),
+            false => (a.out.out.join(outputs::file_safe_keep_case(&run.frames[i].name)), Some(a.out.force)),
+        };
+        let options = FrameOptions {
+            cloud: a.out.cloud_options(),
+            mask_pngs: a.masks.mask_pngs,
+            frames: read.targets,
+            stamp: read.position.timestamp,
+            categories: Some(categories.clone()),
+        };
+        let (res, written) = process_frame(&pipeline, &a.model, read.frame, read.read_ms, (&dir, fresh), options)?;
+        results.borrow_mut().extend(super::detect::coco(i as u64, &res.instances, &categories));
+        if run.single {
+            print_table(&res.lifted, true);
+            print_timings(&res.timings);
+            return Ok(format!("wrote {written} files to {}", dir.display()));
+        }
         Ok(format!("{} instances", res.lifted.instances.len()))
     };
-    batch::for_each(&names, "frame", &a.out.out, step, || write_results(&a, &results.borrow()))
-}
-
-fn write_results(a: &RunArgs, results: &[seg3d_eval::CocoResult]) -> Result<()> {
-    batch::write_results(&a.out.out, results, a.masks.results.is_some(), a.out.force)
+    let file =
+        ResultsFile { out: &a.out.out, results: &results, wanted: a.masks.results.is_some(), force: a.out.force };
+    if run.single { batch::one(step, file) } else { batch::for_each(&run.names(), "frame", step, file) }
 }

@@ -10,7 +10,7 @@ CI never runs this; it commits what the Rust tests compare against:
   tests/fixtures/lift_io/open3d_read.json
       What Open3D reads back from the PLY/PCD files that the Rust writers
       produced (tests/fixtures/lift_io/cloud.*, made by
-      `SEG3D_LIFT_WRITE_FIXTURES=1 cargo test -p seg3d-lift --test writers`).
+      `SEG3D_LIFT_WRITE_FIXTURES=1 cargo test --workspace --test writers`).
   tests/fixtures/lift_depth/*
       Small float depth files written by numpy and Pillow for the readers.
 
@@ -101,7 +101,7 @@ def writer_readback() -> dict:
     for name in ["cloud_binary.ply", "cloud_ascii.ply", "cloud_binary.pcd", "cloud_ascii.pcd"]:
         path = io / name
         if not path.exists():
-            sys.exit(f"{path} missing: run SEG3D_LIFT_WRITE_FIXTURES=1 cargo test -p seg3d-lift --test writers first")
+            sys.exit(f"{path} missing: run SEG3D_LIFT_WRITE_FIXTURES=1 cargo test --workspace --test writers first")
         pcd = o3d.io.read_point_cloud(str(path))
         pts = np.asarray(pcd.points)
         assert len(pts) > 0, f"Open3D read no points from {name}"

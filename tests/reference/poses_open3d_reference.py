@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
-"""World-frame clouds of the TUM desk frame made by Open3D 0.20, for crates/seg3d-lift/tests/poses.rs.
+"""World-frame clouds of the TUM desk frame made by Open3D 0.20, for crates/seg3d-io/tests/poses.rs.
 
 CI never runs this; it commits what the Rust test compares against, in
-crates/seg3d-lift/tests/fixtures/poses_open3d/:
+crates/seg3d-io/tests/fixtures/poses_open3d/:
 
   trajectory.log   three camera-to-world poses written by Open3D's own
                    `io.write_pinhole_camera_trajectory` (its LOG format, 8 decimals).
@@ -41,7 +41,7 @@ import open3d as o3d
 
 ROOT = Path(__file__).resolve().parents[2]
 DATA = Path(os.environ.get("SEG3D_SAMPLE_DATA", ROOT / "data" / "rgbd")) / "tum_desk"
-OUT = ROOT / "crates" / "seg3d-lift" / "tests" / "fixtures" / "poses_open3d"
+OUT = ROOT / "crates" / "seg3d-io" / "tests" / "fixtures" / "poses_open3d"
 N_SAMPLES = 400
 
 # (axis, angle in rad, translation in m): camera to world.

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""pycocotools' compressed RLE of seeded masks, for crates/seg3d-lift/tests/rle.rs.
+"""pycocotools' compressed RLE of seeded masks, for crates/seg3d-core/tests/rle.rs.
 
-Writes crates/seg3d-lift/tests/fixtures/rle_pycocotools.json: for each mask its size, the mask
+Writes crates/seg3d-core/tests/fixtures/rle_pycocotools.json: for each mask its size, the mask
 itself as runs over its ROW-major pixels (alternating outside/inside, starting with outside:
 an encoding independent of COCO's column-major one, made here with NumPy), and what
 pycocotools 2.0.11 gives for it: `mask.encode` (the compressed `counts` string), `mask.area`
@@ -26,7 +26,7 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-OUT = os.path.join(ROOT, "crates", "seg3d-lift", "tests", "fixtures", "rle_pycocotools.json")
+OUT = os.path.join(ROOT, "crates", "seg3d-core", "tests", "fixtures", "rle_pycocotools.json")
 
 
 def row_major_runs(m):

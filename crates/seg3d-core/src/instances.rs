@@ -18,6 +18,9 @@ pub struct Instance {
     /// The detector's 2D box `[x0, y0, x1, y1]` in pixels, if it has one
     /// (carried into the report unchanged).
     pub bbox: Option<[f32; 4]>,
+    /// The segmenter's number for the class, if it numbers its classes (a detector's label:
+    /// torchvision's 1-based with background 0, detectron2's 0-based).
+    pub label: Option<usize>,
 }
 
 /// All instances of one image, in the segmenter's order (highest score first for a detector), every
@@ -66,29 +69,24 @@ impl Instances {
         (self.width, self.height)
     }
 
-    /// How many instances there are.
-    pub fn len(&self) -> usize {
-        self.items.len()
-    }
-
-    /// Whether there are none.
-    pub fn is_empty(&self) -> bool {
-        self.items.is_empty()
-    }
-
     /// The instances, in order.
     pub fn as_slice(&self) -> &[Instance] {
         &self.items
     }
 
-    /// The instances, in order.
-    pub fn iter(&self) -> std::slice::Iter<'_, Instance> {
-        self.items.iter()
-    }
-
     /// Keeps the instances for which `keep` is true, in order.
     pub fn retain(&mut self, keep: impl FnMut(&Instance) -> bool) {
         self.items.retain(keep);
+    }
+}
+
+/// The instances read as a slice (indexing, `len`, `iter`), as a `Vec` reads; only
+/// [`Instances::push`] adds to them, so every mask keeps the image's size.
+impl std::ops::Deref for Instances {
+    type Target = [Instance];
+
+    fn deref(&self) -> &[Instance] {
+        &self.items
     }
 }
 
@@ -106,7 +104,13 @@ mod tests {
     use super::*;
 
     fn instance(w: u32, h: u32) -> Instance {
-        Instance { mask: Mask::from_fn(w, h, |u, _| u == 0), class_name: "cup".into(), score: 0.9, bbox: None }
+        Instance {
+            mask: Mask::from_fn(w, h, |u, _| u == 0),
+            class_name: "cup".into(),
+            score: 0.9,
+            bbox: None,
+            label: None,
+        }
     }
 
     #[test]

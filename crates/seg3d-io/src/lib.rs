@@ -45,6 +45,6 @@ pub use ply::{PlyFormat, write_ply, write_ply_in_frame, write_ply_to};
 pub use report::{BackgroundReport, FrameReport, InstanceReport};
 pub use scene_ply::{ScenePart, scene_parts, write_scene_ply};
 pub use trajectories::{
-    CameraPoses, DEFAULT_MAX_TIME_DIFFERENCE_S, FrameRef, LogPose, TimedPose, TrajectoryLog, TumTrajectory,
-    WORLD_FRAME, timestamp_from_file_name,
+    CameraPoses, DEFAULT_MAX_TIME_DIFFERENCE_S, FramePosition, LogPose, TimedPose, TrajectoryLog, TumTrajectory,
+    WORLD_FRAME_ID, timestamp_from_file_name,
 };

@@ -14,7 +14,7 @@ use seg3d_core::RigidTransform;
 pub const DEFAULT_MAX_TIME_DIFFERENCE_S: f64 = 0.02;
 
 /// The name of the frame the poses map into, as written in outputs.
-pub const WORLD_FRAME: &str = "world";
+pub const WORLD_FRAME_ID: &str = "world";
 
 /// One pose of a TUM trajectory.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -241,7 +241,7 @@ impl TrajectoryLog {
 
 /// Which frame of a sequence a pose is wanted for.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FrameRef {
+pub struct FramePosition {
     /// 0-based position in the sequence (what `trajectory.log` is indexed by).
     pub index: usize,
     /// Capture time, seconds (what TUM trajectories are matched by), e.g.
@@ -272,7 +272,7 @@ impl CameraPoses {
 
     /// The camera-to-world pose of a frame: by nearest timestamp (within
     /// `max_time_difference_s`) for TUM, by index for `trajectory.log`.
-    pub fn camera_to_world(&self, frame: &FrameRef, max_time_difference_s: f64) -> Result<RigidTransform> {
+    pub fn camera_to_world(&self, frame: &FramePosition, max_time_difference_s: f64) -> Result<RigidTransform> {
         match self {
             CameraPoses::Tum(t) => {
                 let Some(ts) = frame.timestamp else {

@@ -234,7 +234,7 @@ fn small_camera() -> Camera {
 }
 
 fn inst(mask: Mask) -> Instance {
-    Instance { mask, class_name: "thing".into(), score: 0.5, bbox: None }
+    Instance { mask, class_name: "thing".into(), score: 0.5, bbox: None, label: None }
 }
 
 #[test]

@@ -13,7 +13,7 @@ use seg3d_io::{Extrinsics, InstanceLabels, PlyFormat, write_mask_png, write_ply_
 use seg3d_lift::{LiftConfig, OrientedBox, lift_frame, measure, measure_in_frame};
 
 fn instance(mask: Mask, score: f32, class: &str) -> Instance {
-    Instance { mask, class_name: class.into(), score, bbox: None }
+    Instance { mask, class_name: class.into(), score, bbox: None, label: None }
 }
 
 fn rect(w: u32, h: u32, x: std::ops::Range<u32>, y: std::ops::Range<u32>) -> Mask {

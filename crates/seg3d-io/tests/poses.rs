@@ -13,7 +13,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use seg3d_core::{PointCloud, RigidTransform};
-use seg3d_io::{CameraPoses, DEFAULT_MAX_TIME_DIFFERENCE_S, FrameRef, TumTrajectory};
+use seg3d_io::{CameraPoses, DEFAULT_MAX_TIME_DIFFERENCE_S, FramePosition, TumTrajectory};
 use seg3d_lift::{LiftConfig, lift_frame};
 use serde::Deserialize;
 
@@ -118,12 +118,13 @@ fn trajectory_log_world_clouds_equal_open3d() {
     assert!(matches!(poses, CameraPoses::Open3dLog(_)));
     for (k, p) in r.poses.iter().enumerate() {
         let pose =
-            poses.camera_to_world(&FrameRef { index: k, timestamp: None }, DEFAULT_MAX_TIME_DIFFERENCE_S).unwrap();
+            poses.camera_to_world(&FramePosition { index: k, timestamp: None }, DEFAULT_MAX_TIME_DIFFERENCE_S).unwrap();
         // Both sides use the matrix parsed from the same file.
         compare(&format!("trajectory.log pose {k}"), &cloud, &pose, &p.log, &r, 0.0);
     }
     // One pose per frame: a fourth frame has none.
-    let e = poses.camera_to_world(&FrameRef { index: 3, timestamp: None }, DEFAULT_MAX_TIME_DIFFERENCE_S).unwrap_err();
+    let e =
+        poses.camera_to_world(&FramePosition { index: 3, timestamp: None }, DEFAULT_MAX_TIME_DIFFERENCE_S).unwrap_err();
     assert!(matches!(&e, seg3d_io::IoError::NoPoseForFrame { .. }), "{e}");
     assert!(e.to_string().contains("holds 3 poses but frame 3"), "{e}");
 }
@@ -139,7 +140,7 @@ fn tum_groundtruth_world_clouds_equal_open3d() {
     let log = CameraPoses::from_file(fixture("trajectory.log")).unwrap();
     assert_eq!(r.max_time_difference_s, DEFAULT_MAX_TIME_DIFFERENCE_S);
     for (k, p) in r.poses.iter().enumerate() {
-        let frame = FrameRef { index: k, timestamp: Some(p.frame_timestamp) };
+        let frame = FramePosition { index: k, timestamp: Some(p.frame_timestamp) };
         let pose = poses.camera_to_world(&frame, DEFAULT_MAX_TIME_DIFFERENCE_S).unwrap();
         assert_ne!(pose, RigidTransform::identity(), "pose {k}: matched a decoy");
         // Our quaternion-to-matrix and Open3D's get_rotation_matrix_from_quaternion: each entry
@@ -175,7 +176,7 @@ fn a_frame_with_no_pose_near_its_timestamp_is_named() {
     // With a looser tolerance the same frame gets that pose.
     assert_eq!(tum.nearest(r.unmatched_timestamp, 0.05).unwrap().line, 12);
     // A frame without a timestamp cannot be matched to TUM poses.
-    let e = CameraPoses::Tum(tum).camera_to_world(&FrameRef { index: 0, timestamp: None }, 0.02).unwrap_err();
+    let e = CameraPoses::Tum(tum).camera_to_world(&FramePosition { index: 0, timestamp: None }, 0.02).unwrap_err();
     assert!(e.to_string().contains("matched by timestamp"), "{e}");
 }
 

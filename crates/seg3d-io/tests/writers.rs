@@ -197,8 +197,15 @@ fn report_round_trips_and_names_every_count() {
             class_name: "post".into(),
             score: 0.75,
             bbox: Some([10.0, 5.0, 20.0, 25.0]),
+            label: None,
         },
-        Instance { mask: Mask::from_fn(40, 30, |_, _| false), class_name: "ghost".into(), score: 0.5, bbox: None },
+        Instance {
+            mask: Mask::from_fn(40, 30, |_, _| false),
+            class_name: "ghost".into(),
+            score: 0.5,
+            bbox: None,
+            label: None,
+        },
     ];
     let frame = lift_frame(&camera, &depth, None, &instances, &LiftConfig::default()).unwrap();
     let report = FrameReport::of(&frame);

@@ -29,7 +29,13 @@ fn scene() -> (Camera, DepthImage, Vec<u8>, Vec<Instance>) {
         .map(|k| {
             // Masks bleed 2 px, as a segmenter's do.
             let m = common::dilate_bool(&r.mask_of(k), 640, 480, 2);
-            Instance { mask: Mask::new(640, 480, m).unwrap(), class_name: format!("object{k}"), score: 0.9, bbox: None }
+            Instance {
+                mask: Mask::new(640, 480, m).unwrap(),
+                class_name: format!("object{k}"),
+                score: 0.9,
+                bbox: None,
+                label: None,
+            }
         })
         .collect();
     let depth = DepthImage::from_metres(640, 480, r.depth).unwrap();

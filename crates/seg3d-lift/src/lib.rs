@@ -54,6 +54,7 @@
 //!     class_name: "box".into(),
 //!     score: 0.9,
 //!     bbox: Some([20.0, 14.0, 40.0, 34.0]),
+//!     label: None,
 //! }];
 //! let frame = lift_frame(&camera, &depth, None, &instances, &LiftConfig::default())?;
 //! let obj = &frame.instances[0];

@@ -62,6 +62,7 @@ fn lift_object(camera: &Camera, r: &Render, mask: Vec<bool>, config: &LiftConfig
         class_name: "object".into(),
         score: 1.0,
         bbox: None,
+        label: None,
     };
     let mut frame = lift_frame(camera, &depth, None, &[inst], config).unwrap();
     frame.instances.remove(0)
@@ -367,6 +368,7 @@ fn ray_depth_comes_back_to_the_same_points_as_its_z_twin() {
             class_name: "sphere".into(),
             score: 1.0,
             bbox: None,
+            label: None,
         };
         lift_frame(&camera, &depth, None, &[inst], &config).unwrap()
     };

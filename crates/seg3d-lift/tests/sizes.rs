@@ -126,8 +126,10 @@ fn scene(kind: Kind, distance: f64, depression: f64) -> Scene {
 fn lift(sc: &Scene, depth: Vec<f32>, masks: Vec<Mask>, config: &LiftConfig) -> LiftedFrame {
     let cam = &sc.top.camera;
     let depth = DepthImage::from_metres(cam.width, cam.height, depth).unwrap();
-    let instances: Vec<Instance> =
-        masks.into_iter().map(|mask| Instance { mask, class_name: sc.class.into(), score: 1.0, bbox: None }).collect();
+    let instances: Vec<Instance> = masks
+        .into_iter()
+        .map(|mask| Instance { mask, class_name: sc.class.into(), score: 1.0, bbox: None, label: None })
+        .collect();
     lift_frame(cam, &depth, None, &instances, config).unwrap()
 }
 

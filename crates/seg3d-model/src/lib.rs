@@ -22,6 +22,7 @@ mod coco;
 mod config;
 mod detection;
 mod error;
+mod host_device;
 mod layers;
 mod mask_rcnn;
 mod preprocess;
@@ -29,7 +30,6 @@ mod proposal_generator;
 mod roi_heads;
 #[cfg(test)]
 mod test_values;
-mod transfer;
 mod weights;
 
 pub use backbone::{BODY_STAGES, Backbone, FeatureMap, FeatureMaps, Fpn, PYRAMID_LEVELS, ResNet};
@@ -40,6 +40,7 @@ pub use config::{
 };
 pub use detection::{Detection, InstanceMask};
 pub use error::{ModelError, Result};
+pub use host_device::{floats, ints, to_device};
 pub use layers::pil_resize::resize_bilinear_u8;
 pub use mask_rcnn::MaskRcnn;
 pub use preprocess::{Preprocessed, RgbImage, detectron2_resized_size, torchvision_resized_size};
@@ -48,7 +49,6 @@ pub use roi_heads::{
     BoxHead, BoxHeadOutput, CoarseMaskHead, FastRcnnOutputLayers, MaskHead, PointRendMaskHead, PointRendOutput,
     RawDetection, RoiHeads, RoiPooler, StandardMaskHead, StandardPointHead, StepTrace, subdivision_schedule,
 };
-pub use transfer::{floats, ints, to_device};
 pub use weights::{
     CONFIG_DIGEST_NAME, DIGEST_METADATA_KEY, DigestStatus, TensorInfo, WeightFile, canonical_name, checkpoint_name,
     digests_json, metadata_digest_name, published_name, sha256_hex,

@@ -11,11 +11,11 @@ use crate::backbone::{Backbone, FeatureMaps};
 use crate::config::{Flavour, ModelConfig};
 use crate::detection::{Detection, InstanceMask};
 use crate::error::Result;
+use crate::host_device::to_device;
 use crate::layers::paste_masks::{paste_mask_detectron2, paste_mask_torchvision};
 use crate::preprocess::{Preprocessed, RgbImage, boxes_to_original, preprocess_detectron2, preprocess_torchvision};
 use crate::proposal_generator::Rpn;
 use crate::roi_heads::{RawDetection, RoiHeads};
-use crate::transfer::to_device;
 use crate::weights::{DigestStatus, WeightFile, WeightLoader};
 
 /// Mask R-CNN (or PointRend) with a ResNet-FPN backbone.

@@ -66,6 +66,7 @@ fn scene() -> LiftedFrame {
             class_name: name.to_string(),
             score: 0.9 - 0.05 * k as f32,
             bbox: None,
+            label: None,
         })
         .collect();
     lift_frame(&camera, &depth, Some(color.view()), &instances, &LiftConfig::default()).unwrap()

@@ -17,6 +17,7 @@
 
 use std::path::Path;
 
+use seg3d_core::Instances;
 use seg3d_lift::LiftedFrame;
 use seg3d_synth::{GroundTruth, ObjectClass};
 use serde::Serialize;
@@ -105,7 +106,7 @@ pub fn read_labels(path: &Path, width: u32, height: u32) -> Result<Vec<u16>> {
 }
 
 /// Mask IoU of every (mask, object id) pair: `iou[i][k]` for mask `i` and object id `ids[k]`.
-pub fn mask_ious(masks: &[Vec<bool>], labels: &[u16], ids: &[u16]) -> Vec<Vec<f64>> {
+pub fn mask_ious(masks: &[&[bool]], labels: &[u16], ids: &[u16]) -> Vec<Vec<f64>> {
     let max_id = ids.iter().copied().max().unwrap_or(0) as usize;
     let mut gt_area = vec![0usize; max_id + 1];
     for &l in labels {
@@ -283,11 +284,12 @@ impl DetectionCounts {
     }
 }
 
-/// Scores a scene: every ground-truth object, with the instance (mask `i` of `masks`, lifted
-/// as `lifted.instances[i]`) matched to it, and the instances matched to no object.
-pub fn score(gt: &GroundTruth, labels: &[u16], masks: &[Vec<bool>], lifted: &LiftedFrame) -> SceneScore {
+/// Scores a scene: every ground-truth object, with the instance (`instances` `i`, lifted as
+/// `lifted.instances[i]`) matched to it, and the instances matched to no object.
+pub fn score(gt: &GroundTruth, labels: &[u16], instances: &Instances, lifted: &LiftedFrame) -> SceneScore {
     let ids: Vec<u16> = gt.objects.iter().map(|o| o.id).collect();
-    let iou = mask_ious(masks, labels, &ids);
+    let masks: Vec<&[bool]> = instances.iter().map(|i| i.mask.as_slice()).collect();
+    let iou = mask_ious(&masks, labels, &ids);
     let matched = match_greedy(&iou, ids.len(), MATCH_IOU);
     let mut used = vec![false; masks.len()];
     for (i, _) in matched.iter().flatten() {
@@ -607,8 +609,8 @@ mod tests {
     fn ious_count_pixels() {
         // 4 pixels: labels 1 1 2 0; mask covers pixels 0, 2, 3
         let labels = [1u16, 1, 2, 0];
-        let masks = vec![vec![true, false, true, true]];
-        let iou = mask_ious(&masks, &labels, &[1, 2]);
+        let mask = [true, false, true, true];
+        let iou = mask_ious(&[&mask[..]], &labels, &[1, 2]);
         assert!((iou[0][0] - 1.0 / 4.0).abs() < 1e-12);
         assert!((iou[0][1] - 1.0 / 3.0).abs() < 1e-12);
     }

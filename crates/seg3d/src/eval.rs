@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
+use seg3d_core::{Instance, Instances};
 use seg3d_eval::{CocoResult, Dataset, IouType, Mask, Matched, STAT_NAMES, Summary, evaluate, matched};
-use seg3d_model::Detection;
 use seg3d_synth::ObjectClass;
 use serde::Serialize;
 
@@ -25,41 +25,38 @@ pub fn load_predictions(ds: &mut Dataset, path: &Path) -> Result<()> {
     ds.load_predictions(path).map_err(|e| Error::input(e.to_string()))
 }
 
-/// A model's detections on image `image_id` as COCO results (`bbox` as x, y, w, h and the mask
-/// as compressed RLE), each with the category id `category` gives it; detections it gives none
+/// A model's instances on image `image_id` as COCO results (`bbox` as x, y, w, h and the mask
+/// as compressed RLE), each with the category id `category` gives it; instances it gives none
 /// are dropped (their count is the second value).
-pub fn results_from_detections(
+pub fn results_from_instances(
     image_id: u64,
-    width: u32,
-    height: u32,
-    dets: &[Detection],
-    category: impl Fn(&Detection) -> Option<u32>,
+    instances: &Instances,
+    category: impl Fn(&Instance) -> Option<u32>,
 ) -> (Vec<CocoResult>, usize) {
     let mut out = Vec::new();
     let mut dropped = 0;
-    for d in dets {
-        let Some(category_id) = category(d) else {
+    for inst in instances {
+        let Some(category_id) = category(inst) else {
             dropped += 1;
             continue;
         };
-        let bits = d.mask.binary();
-        let mask = Mask::from_fn(width, height, |x, y| bits[(y * width + x) as usize]);
-        let b = d.bbox;
+        let (width, height) = instances.image_size();
+        let mask = Mask::from_fn(width, height, |x, y| inst.mask.get(x, y));
         out.push(CocoResult {
             image_id,
             category_id,
-            score: d.score as f64,
-            bbox: Some([b[0] as f64, b[1] as f64, (b[2] - b[0]) as f64, (b[3] - b[1]) as f64]),
+            score: inst.score as f64,
+            bbox: inst.bbox.map(|b| [b[0] as f64, b[1] as f64, (b[2] - b[0]) as f64, (b[3] - b[1]) as f64]),
             segmentation: Some(mask.to_rle()),
         });
     }
     (out, dropped)
 }
 
-/// The category id of a detection of one of the synthetic scenes' classes (`None` for any
+/// The category id of an instance of one of the synthetic scenes' classes (`None` for any
 /// other class): what `seg3d eval` scores a model's detections by.
-pub fn synth_category(d: &Detection) -> Option<u32> {
-    d.class_name.parse::<ObjectClass>().ok().map(seg3d_eval::category_id)
+pub fn synth_category(inst: &Instance) -> Option<u32> {
+    inst.class_name.parse::<ObjectClass>().ok().map(seg3d_eval::category_id)
 }
 
 /// The evaluation report (written as JSON by the command).

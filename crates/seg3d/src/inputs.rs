@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use seg3d_core::{Camera, ColorImage, DepthImage, Instance, Mask};
+use seg3d_core::{Camera, ColorImage, DepthImage, Instance, Instances, Mask};
 
 use crate::error::{Error, Message, OptionField, Piece, Result};
 use crate::message;
@@ -205,7 +205,7 @@ pub fn associations(file: &Path) -> Result<Vec<FramePaths>> {
 
 /// Instances from a label image: 0 is background, value `i > 0` is instance `i` (in increasing
 /// order of value). `class_names[k]` names the k-th instance (default `object`).
-pub fn masks_from_label_png(path: &Path, camera: &Camera, class_names: &[String]) -> Result<Vec<Instance>> {
+pub fn masks_from_label_png(path: &Path, camera: &Camera, class_names: &[String]) -> Result<Instances> {
     exists(path, "label image")?;
     let img = image::open(path)
         .map_err(|e| Error::input(format!("label image {}: not a readable image ({e})", path.display())))?;
@@ -225,7 +225,7 @@ pub fn masks_from_label_png(path: &Path, camera: &Camera, class_names: &[String]
     if values.is_empty() {
         return Err(Error::input(format!("label image {} has no instance (every pixel is 0)", path.display())));
     }
-    Ok(values
+    let items = values
         .iter()
         .enumerate()
         .map(|(k, &value)| Instance {
@@ -233,14 +233,16 @@ pub fn masks_from_label_png(path: &Path, camera: &Camera, class_names: &[String]
             class_name: class_names.get(k).cloned().unwrap_or_else(|| "object".into()),
             score: 1.0,
             bbox: None,
+            label: None,
         })
-        .collect())
+        .collect();
+    Ok(Instances::new(w, h, items)?)
 }
 
 /// One instance per mask image (non-zero = inside); the class is `class_names[k]` or the file's
 /// stem.
-pub fn masks_from_files(paths: &[PathBuf], camera: &Camera, class_names: &[String]) -> Result<Vec<Instance>> {
-    paths
+pub fn masks_from_files(paths: &[PathBuf], camera: &Camera, class_names: &[String]) -> Result<Instances> {
+    let items = paths
         .iter()
         .enumerate()
         .map(|(k, p)| {
@@ -252,7 +254,9 @@ pub fn masks_from_files(paths: &[PathBuf], camera: &Camera, class_names: &[Strin
                 class_name: class_names.get(k).cloned().unwrap_or_else(|| stem(p)),
                 score: 1.0,
                 bbox: None,
+                label: None,
             })
         })
-        .collect()
+        .collect::<Result<_>>()?;
+    Ok(Instances::new(camera.width, camera.height, items)?)
 }

@@ -1,25 +1,24 @@
 //! Writing a frame's results into a folder: one cloud per instance, the background cloud,
 //! the labelled `scene.ply`, `report.json`, `detections3d.json`, the masks (`instances.png`,
 //! optionally one PNG each), `viewer.html` and the three images; the clouds, scene and boxes
-//! again in every [`TargetFrame`] asked for. Nothing is replaced unless the caller asked for it.
+//! again in every [`CoordinateFrame`] asked for. Nothing is replaced unless the caller asked for it.
 
 use std::path::{Path, PathBuf};
 
-use seg3d_core::{CocoRle, Instance, Mask, PointCloud, RigidTransform};
+use seg3d_core::{CocoRle, Instances, PointCloud, RigidTransform};
 use seg3d_io::{Detection3DArray, Object3D, Time};
 use seg3d_io::{
     FrameReport, InstanceLabels, PcdFormat, PlyFormat, ScenePart, write_mask_png, write_pcd, write_ply_in_frame,
     write_scene_ply,
 };
 use seg3d_lift::{FramedMeasurements, LiftedFrame, measure_in_frame};
-use seg3d_model::Detection;
 use seg3d_viewer::{ViewerOptions, ViewerScene, write_viewer_html};
 use serde::Serialize;
 
 use crate::boxes::instance_box;
 use crate::categories::Categories;
+use crate::coordinate_frames::{CAMERA_FRAME_ID, CoordinateFrame};
 use crate::error::{Error, OptionField, Result};
-use crate::frames::{CAMERA_FRAME, TargetFrame};
 use crate::message;
 use crate::pipeline::Timings;
 use crate::render;
@@ -61,7 +60,7 @@ pub struct FrameOptions {
     /// One PNG per instance mask (`mask_XX_<class>.png`) besides `instances.png`.
     pub mask_pngs: bool,
     /// Frames to write the clouds, centroids and boxes in besides the camera's.
-    pub frames: Vec<TargetFrame>,
+    pub frames: Vec<CoordinateFrame>,
     /// The frame's capture time, seconds (the stamp of `detections3d.json`; 0 when unknown).
     pub stamp: Option<f64>,
     /// The category ids of the classes; from the instances' names when `None`.
@@ -74,25 +73,17 @@ impl From<CloudOptions> for FrameOptions {
     }
 }
 
-/// The names of the files seg3d writes into an output folder (used by `force` to clear the
-/// previous run's files, and by nothing else).
-fn is_ours(name: &str) -> bool {
+/// Whether [`write_frame`] (or [`write_coco_results`] as `results.json`) writes files of this name:
+/// what `force` may clear from a previous run. A front end that writes files of its own besides
+/// adds their names ([`prepare_dir`]).
+pub fn is_frame_output(name: &str) -> bool {
     let cloud = name.ends_with(".ply") || name.ends_with(".pcd");
     (cloud && (name.starts_with("object_") || name.starts_with("background.") || name.starts_with("scene.")))
         || (name.starts_with("mask_") && name.ends_with(".png"))
         || (name.starts_with("detections3d.") && name.ends_with(".json"))
         || matches!(
             name,
-            "report.json"
-                | "detections.json"
-                | "demo.json"
-                | "results.json"
-                | "overlay.png"
-                | "depth.png"
-                | "view.png"
-                | "instances.png"
-                | "viewer.html"
-                | "sizes.png"
+            "report.json" | "results.json" | "overlay.png" | "depth.png" | "view.png" | "instances.png" | "viewer.html"
         )
 }
 
@@ -103,9 +94,10 @@ pub fn check_output_dir(dir: &Path, force: bool) -> Result<()> {
 }
 
 /// Makes the output folder. An existing folder is refused unless `force`; with `force` the
-/// files a previous seg3d run wrote there are removed first (so no stale object files stay
-/// behind) and anything else is left alone.
-pub fn prepare_dir(dir: &Path, force: bool) -> Result<()> {
+/// files a previous seg3d run wrote there (those `is_ours` names: [`is_frame_output`] and the
+/// front end's own) are removed first, so no stale object files stay behind, and anything else
+/// is left alone.
+pub fn prepare_dir(dir: &Path, force: bool, is_ours: impl Fn(&str) -> bool) -> Result<()> {
     check_output_dir(dir, force)?;
     if dir.exists() {
         if !dir.is_dir() {
@@ -164,13 +156,13 @@ pub struct DetectionRecord {
     /// Class name.
     pub class_name: String,
     /// Class id as the model numbers it.
-    pub label: usize,
+    pub label: Option<usize>,
     /// COCO-style category id (what `scene.ply` and the COCO results file use).
     pub category_id: u32,
     /// Score.
     pub score: f32,
     /// Box `[x0, y0, x1, y1]`, pixels.
-    pub bbox: [f32; 4],
+    pub bbox: Option<[f32; 4]>,
     /// Mask pixels.
     pub mask_area: usize,
     /// The mask, COCO compressed RLE in the original image's pixels (`{"size": [h, w],
@@ -178,34 +170,27 @@ pub struct DetectionRecord {
     pub segmentation: CocoRle,
 }
 
-/// A detection's mask in the image's pixels.
-pub fn detection_mask(d: &Detection) -> Mask {
-    let [h, w] = d.mask.image_size;
-    let bits = d.mask.binary();
-    Mask::from_fn(w as u32, h as u32, |x, y| bits[y as usize * w + x as usize])
-}
-
 impl DetectionRecord {
-    /// The records of `detections`, classes numbered by their names ([`Categories::of_names`]:
+    /// The records of `instances`, classes numbered by their names ([`Categories::of_names`]:
     /// right for seg3d's synthetic classes; [`DetectionRecord::all_with`] takes a model's).
-    pub fn all(detections: &[Detection]) -> Vec<DetectionRecord> {
-        DetectionRecord::all_with(detections, &Categories::of_names(detections.iter().map(|d| d.class_name.as_str())))
+    pub fn all(instances: &Instances) -> Vec<DetectionRecord> {
+        DetectionRecord::all_with(instances, &Categories::of_names(instances.iter().map(|i| i.class_name.as_str())))
     }
 
-    /// The records of `detections`, classes numbered by `categories`.
-    pub fn all_with(detections: &[Detection], categories: &Categories) -> Vec<DetectionRecord> {
-        detections
+    /// The records of `instances`, classes numbered by `categories`.
+    pub fn all_with(instances: &Instances, categories: &Categories) -> Vec<DetectionRecord> {
+        instances
             .iter()
             .enumerate()
-            .map(|(index, d)| DetectionRecord {
+            .map(|(index, inst)| DetectionRecord {
                 index,
-                class_name: d.class_name.clone(),
-                label: d.label,
-                category_id: categories.id(&d.class_name),
-                score: d.score,
-                bbox: d.bbox,
-                mask_area: d.mask.area(),
-                segmentation: CocoRle::encode(&detection_mask(d)),
+                class_name: inst.class_name.clone(),
+                label: inst.label,
+                category_id: categories.id(&inst.class_name),
+                score: inst.score,
+                bbox: inst.bbox,
+                mask_area: inst.mask.count(),
+                segmentation: CocoRle::encode(&inst.mask),
             })
             .collect()
     }
@@ -213,15 +198,10 @@ impl DetectionRecord {
 
 /// `instances.png` (16-bit labels: 0 background, `i + 1` instance `i`) and, with
 /// `mask_pngs`, `mask_XX_<class>.png` per instance, into `dir`; returns the paths written.
-pub fn write_masks(
-    dir: &Path,
-    width: u32,
-    height: u32,
-    instances: &[Instance],
-    mask_pngs: bool,
-) -> Result<Vec<PathBuf>> {
+pub fn write_masks(dir: &Path, instances: &Instances, mask_pngs: bool) -> Result<Vec<PathBuf>> {
     let mut written = vec![dir.join("instances.png")];
-    InstanceLabels::from_instances(width, height, instances)?.write_png(&written[0], false)?;
+    let (width, height) = instances.image_size();
+    InstanceLabels::from_instances(width, height, instances.as_slice())?.write_png(&written[0], false)?;
     if mask_pngs {
         for (i, inst) in instances.iter().enumerate() {
             let path = dir.join(format!("mask_{i:02}_{}.png", file_safe(&inst.class_name)));
@@ -253,7 +233,7 @@ pub struct RunReport<'a> {
     /// The boxes as `vision_msgs/Detection3DArray`.
     pub detections3d_file: String,
     /// The same clouds, centroids and boxes in each other frame asked for.
-    pub frames: Vec<FrameRecord>,
+    pub frames: Vec<CoordinateFrameRecord>,
     /// The lift report: camera, config, per-instance counts and measurements, background.
     pub lift: FrameReport,
     /// Stage timings, milliseconds.
@@ -262,7 +242,7 @@ pub struct RunReport<'a> {
 
 /// A frame's outputs in another frame (world, robot).
 #[derive(Debug, Serialize)]
-pub struct FrameRecord {
+pub struct CoordinateFrameRecord {
     /// The frame's name.
     pub frame_id: String,
     /// Camera to this frame (`p_frame = rotation p_camera + translation`).
@@ -291,7 +271,7 @@ fn instance_stem(index: usize, class_name: &str) -> String {
 }
 
 /// `stem.<ext>` in the camera frame, `stem.<frame>.<ext>` in another.
-fn in_frame(stem: &str, frame: Option<&TargetFrame>, ext: &str) -> String {
+fn in_frame(stem: &str, frame: Option<&CoordinateFrame>, ext: &str) -> String {
     match frame {
         None => format!("{stem}.{ext}"),
         Some(f) => format!("{stem}.{}.{ext}", file_safe_keep_case(&f.frame_id)),
@@ -306,16 +286,21 @@ pub struct FrameOutputs<'a> {
     pub color: &'a seg3d_core::ColorImage,
     /// The depth image.
     pub depth: &'a seg3d_core::DepthImage,
-    /// The detections, if a model ran.
-    pub detections: Option<&'a [Detection]>,
-    /// The instance masks, full size (one per lifted instance).
-    pub masks: Vec<Vec<bool>>,
-    /// The lifted frame.
+    /// The instances that were lifted: a model's detections, or masks a user gave.
+    pub instances: &'a Instances,
+    /// The lifted frame (one lifted instance per instance, same order).
     pub lifted: &'a LiftedFrame,
-    /// Backend name, if a model ran.
-    pub backend: Option<String>,
-    /// Weights path, if a model ran.
-    pub weights: Option<String>,
+    /// The model the instances came from, if one ran.
+    pub model: Option<ModelRecord>,
+}
+
+/// The model behind a frame's instances, as `report.json` names it.
+#[derive(Clone, Debug)]
+pub struct ModelRecord {
+    /// The backend it ran on.
+    pub backend: String,
+    /// Its weights file.
+    pub weights: String,
 }
 
 /// The clouds, `scene.ply` and `detections3d.json` of `lifted` in `frame` (`None`: the
@@ -323,12 +308,12 @@ pub struct FrameOutputs<'a> {
 fn write_clouds(
     dir: &Path,
     lifted: &LiftedFrame,
-    frame: Option<&TargetFrame>,
+    frame: Option<&CoordinateFrame>,
     opts: &FrameOptions,
     categories: &Categories,
     written: &mut Vec<PathBuf>,
 ) -> Result<(Vec<String>, String, String, String)> {
-    let frame_id = frame.map_or(CAMERA_FRAME, |f| f.frame_id.as_str());
+    let frame_id = frame.map_or(CAMERA_FRAME_ID, |f| f.frame_id.as_str());
     let moved: Option<(Vec<PointCloud>, PointCloud)> = frame.map(|f| {
         let t = &f.camera_to_frame;
         (lifted.instances.iter().map(|i| t.apply_cloud(&i.cloud)).collect(), t.apply_cloud(&lifted.background))
@@ -398,7 +383,7 @@ pub fn write_frame(
     for f in &opts.frames {
         let (instance_files, background_file, scene_file, detections3d_file) =
             write_clouds(dir, out.lifted, Some(f), opts, &categories, &mut written)?;
-        frames.push(FrameRecord {
+        frames.push(CoordinateFrameRecord {
             frame_id: f.frame_id.clone(),
             camera_to_frame: f.camera_to_frame,
             instances: out
@@ -415,37 +400,8 @@ pub fn write_frame(
     }
 
     let (w, h) = (out.color.width(), out.color.height());
-    let instances: Vec<Instance> = out
-        .lifted
-        .instances
-        .iter()
-        .zip(&out.masks)
-        .map(|(inst, m)| {
-            Ok(Instance {
-                mask: Mask::new(w, h, m.clone())?,
-                class_name: inst.class_name.clone(),
-                score: inst.score,
-                bbox: inst.bbox,
-            })
-        })
-        .collect::<Result<_>>()?;
-    written.extend(write_masks(dir, w, h, &instances, opts.mask_pngs)?);
-
-    let items: Vec<render::OverlayItem<'_>> = out
-        .lifted
-        .instances
-        .iter()
-        .zip(&out.masks)
-        .map(|(inst, mask)| render::OverlayItem {
-            mask,
-            bbox: inst.bbox,
-            label: if out.detections.is_some() {
-                format!("{} {} {:.2}", inst.index, inst.class_name, inst.score)
-            } else {
-                format!("{} {}", inst.index, inst.class_name)
-            },
-        })
-        .collect();
+    written.extend(write_masks(dir, out.instances, opts.mask_pngs)?);
+    let items = render::overlay_items(out.instances, out.model.is_some());
     let images = [
         ("overlay.png", render::overlay(w, h, out.color.as_bytes(), &items)),
         ("depth.png", render::depth_colormap(out.depth)),
@@ -468,10 +424,10 @@ pub fn write_frame(
     timings.write_ms += crate::pipeline::ms(t0);
     let report = RunReport {
         frame: out.name,
-        backend: out.backend.clone(),
-        weights: out.weights.clone(),
-        detections: out.detections.map(|d| DetectionRecord::all_with(d, &categories)),
-        frame_id: CAMERA_FRAME,
+        backend: out.model.as_ref().map(|m| m.backend.clone()),
+        weights: out.model.as_ref().map(|m| m.weights.clone()),
+        detections: out.model.as_ref().map(|_| DetectionRecord::all_with(out.instances, &categories)),
+        frame_id: CAMERA_FRAME_ID,
         instance_files,
         scene_file,
         detections3d_file,

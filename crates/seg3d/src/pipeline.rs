@@ -4,7 +4,7 @@ use std::cell::RefCell;
 use std::path::Path;
 use std::time::Instant;
 
-use seg3d_core::{Instance, Mask, ProbabilityMap};
+use seg3d_core::{Instance, Instances, Mask, ProbabilityMap};
 use seg3d_lift::{LiftConfig, LiftedFrame, Lifter};
 use seg3d_model::{Detection, MaskRcnn, RgbImage, WeightFile};
 use serde::Serialize;
@@ -115,8 +115,9 @@ pub struct Timings {
 /// What one frame gives.
 #[derive(Debug)]
 pub struct FrameResult {
-    /// The detections kept (after the class filter), in score order.
-    pub detections: Vec<Detection>,
+    /// The detections kept (after the class filter), in score order, each mask with the
+    /// model's probabilities: what every writer reads.
+    pub instances: Instances,
     /// The lifted instances (one per detection, same order) and background.
     pub lifted: LiftedFrame,
     /// Stage timings (`read_ms` and `write_ms` are filled in by the caller).
@@ -155,52 +156,51 @@ impl Pipeline {
         &self.lift_config
     }
 
-    /// Runs the detector only.
-    pub fn detect(&self, frame: &Frame) -> Result<Vec<Detection>> {
+    /// Runs the detector only: the instances it finds in `frame`'s colour image.
+    pub fn detect(&self, frame: &Frame) -> Result<Instances> {
         let c = &frame.color;
         let image = RgbImage::new(c.width() as usize, c.height() as usize, c.as_bytes())?;
         let mut detections = self.model.detect(image)?;
         if let Some(classes) = &self.classes {
             detections.retain(|d| classes.contains(&d.class_name));
         }
-        Ok(detections)
+        instances_of(&detections, c.width(), c.height())
     }
 
     /// Detects and lifts one frame.
     pub fn process(&self, frame: &Frame) -> Result<FrameResult> {
         let t0 = Instant::now();
-        let detections = self.detect(frame)?;
+        let instances = self.detect(frame)?;
         let detect_ms = ms(t0);
         let t1 = Instant::now();
-        let instances = instances_of(&detections, frame)?;
         let mut lifter = self.lifter.borrow_mut();
         if lifter.as_ref().is_none_or(|l| *l.camera() != frame.camera) {
             *lifter = Some(Lifter::new(frame.camera.clone(), self.lift_config.clone())?);
         }
-        let lifted = lifter.as_mut().expect("set above").lift(&frame.depth, Some(frame.color.view()), &instances)?;
+        let lifted =
+            lifter.as_mut().expect("set above").lift(&frame.depth, Some(frame.color.view()), instances.as_slice())?;
         let lift_ms = ms(t1);
-        Ok(FrameResult { detections, lifted, timings: Timings { detect_ms, lift_ms, ..Timings::default() } })
+        Ok(FrameResult { instances, lifted, timings: Timings { detect_ms, lift_ms, ..Timings::default() } })
     }
 }
 
-/// The lift inputs of detections.
-pub fn instances_of(detections: &[Detection], frame: &Frame) -> Result<Vec<Instance>> {
-    let (w, h) = (frame.color.width(), frame.color.height());
-    detections
-        .iter()
-        .map(|d| {
-            // The model's probabilities, pasted at full resolution, go with the mask: the
-            // object's outline is then the 0.5 crossing at sub-pixel precision, not pixel edges.
-            let probs = d.mask.full_probs();
-            let binary = probs.iter().map(|&p| d.mask.contains(p)).collect();
-            Ok(Instance {
-                mask: Mask::new(w, h, binary)?.with_probability(ProbabilityMap::new(w, h, probs)?)?,
-                class_name: d.class_name.clone(),
-                score: d.score,
-                bbox: Some(d.bbox),
-            })
-        })
-        .collect()
+/// The model's detections in a `width` x `height` image as [`Instances`]: each mask pasted at full
+/// resolution once, with the model's probabilities (the object's outline is then the 0.5 crossing
+/// at sub-pixel precision, not pixel edges) and the binary mask exactly as the model thresholds it.
+pub fn instances_of(detections: &[Detection], width: u32, height: u32) -> Result<Instances> {
+    let mut instances = Instances::empty(width, height);
+    for d in detections {
+        let probs = d.mask.full_probs();
+        let binary = probs.iter().map(|&p| d.mask.contains(p)).collect();
+        instances.push(Instance {
+            mask: Mask::new(width, height, binary)?.with_probability(ProbabilityMap::new(width, height, probs)?)?,
+            class_name: d.class_name.clone(),
+            score: d.score,
+            bbox: Some(d.bbox),
+            label: Some(d.label),
+        })?;
+    }
+    Ok(instances)
 }
 
 /// Milliseconds since `t`.

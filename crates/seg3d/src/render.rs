@@ -2,7 +2,7 @@
 //! software rendering of the lifted points.
 
 use image::RgbImage;
-use seg3d_core::DepthImage;
+use seg3d_core::{DepthImage, Instances, Mask};
 use seg3d_lift::LiftedFrame;
 
 use crate::font;
@@ -19,12 +19,30 @@ const VIEW_CLEAR: [u8; 3] = [236, 238, 242];
 
 /// One instance to draw on the overlay.
 pub struct OverlayItem<'a> {
-    /// Full-size mask, row-major.
-    pub mask: &'a [bool],
+    /// Full-size mask.
+    pub mask: &'a Mask,
     /// Box `[x0, y0, x1, y1]`, if known.
     pub bbox: Option<[f32; 4]>,
     /// The label text.
     pub label: String,
+}
+
+/// The overlay's items for `instances`: each labelled by its position and class, and its score
+/// when `with_scores` (a model found it; masks a user gave have none).
+pub fn overlay_items(instances: &Instances, with_scores: bool) -> Vec<OverlayItem<'_>> {
+    instances
+        .iter()
+        .enumerate()
+        .map(|(i, inst)| OverlayItem {
+            mask: &inst.mask,
+            bbox: inst.bbox,
+            label: if with_scores {
+                format!("{i} {} {:.2}", inst.class_name, inst.score)
+            } else {
+                format!("{i} {}", inst.class_name)
+            },
+        })
+        .collect()
 }
 
 fn blend(a: [u8; 3], b: [u8; 3], alpha: f32) -> [u8; 3] {
@@ -39,19 +57,20 @@ pub fn overlay(width: u32, height: u32, rgb: &[u8], items: &[OverlayItem<'_>]) -
     let mut img = RgbImage::from_raw(width, height, rgb.to_vec()).expect("rgb buffer matches its size");
     for (i, item) in items.iter().enumerate() {
         let c = palette(i);
+        let mask = item.mask.as_slice();
         for y in 0..h {
             for x in 0..w {
-                if !item.mask[y * w + x] {
+                if !mask[y * w + x] {
                     continue;
                 }
                 let edge = x == 0
                     || y == 0
                     || x + 1 == w
                     || y + 1 == h
-                    || !item.mask[y * w + x - 1]
-                    || !item.mask[y * w + x + 1]
-                    || !item.mask[(y - 1) * w + x]
-                    || !item.mask[(y + 1) * w + x];
+                    || !mask[y * w + x - 1]
+                    || !mask[y * w + x + 1]
+                    || !mask[(y - 1) * w + x]
+                    || !mask[(y + 1) * w + x];
                 let p = img.get_pixel_mut(x as u32, y as u32);
                 p.0 = if edge { c } else { blend(p.0, c, 0.45) };
             }
@@ -81,7 +100,7 @@ fn label_anchor(item: &OverlayItem<'_>, w: usize, h: usize) -> (i64, i64) {
         return (b[0].max(0.0) as i64, b[1] as i64 - 10);
     }
     // No box: above the mask's top-left pixel.
-    let first = item.mask.iter().position(|&m| m).unwrap_or(0);
+    let first = item.mask.as_slice().iter().position(|&m| m).unwrap_or(0);
     ((first % w) as i64, (first / w).min(h) as i64 - 10)
 }
 

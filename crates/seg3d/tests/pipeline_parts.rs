@@ -7,7 +7,7 @@ use burn::tensor::DeviceKind;
 use seg3d::backend::{self, Backend, parse_device_kind};
 use seg3d::error::OptionField;
 use seg3d::{Error, inputs, outputs, render};
-use seg3d_core::Camera;
+use seg3d_core::{Camera, Mask};
 
 #[test]
 fn backend_and_device_flags_parse() {
@@ -107,7 +107,7 @@ fn output_names_and_folders() {
     assert_eq!(outputs::file_safe_keep_case(".."), "frame");
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("out");
-    outputs::prepare_dir(&dir, false).unwrap();
+    outputs::prepare_dir(&dir, false, outputs::is_frame_output).unwrap();
     // Every kind of file a run writes, in the camera's and another frame.
     let ours = [
         "object_00_cup.ply",
@@ -127,8 +127,13 @@ fn output_names_and_folders() {
     }
     std::fs::write(dir.join("mine.txt"), b"keep").unwrap();
     std::fs::write(dir.join("scene_notes.ply"), b"keep").unwrap();
-    assert!(matches!(outputs::prepare_dir(&dir, false), Err(Error::OutputExists(_))));
-    outputs::prepare_dir(&dir, true).unwrap();
+    assert!(matches!(outputs::prepare_dir(&dir, false, outputs::is_frame_output), Err(Error::OutputExists(_))));
+    // A front end's own file is cleared only when it names it.
+    std::fs::write(dir.join("demo.json"), b"old").unwrap();
+    outputs::prepare_dir(&dir, true, outputs::is_frame_output).unwrap();
+    assert!(dir.join("demo.json").exists());
+    outputs::prepare_dir(&dir, true, |n| n == "demo.json").unwrap();
+    assert!(!dir.join("demo.json").exists());
     for f in ours {
         assert!(!dir.join(f).exists(), "{f} removed");
     }
@@ -139,7 +144,7 @@ fn output_names_and_folders() {
 fn images_have_the_frame_size_and_mark_the_masks() {
     let (w, h) = (40u32, 30u32);
     let rgb = vec![100u8; (w * h * 3) as usize];
-    let mask: Vec<bool> = (0..w * h).map(|i| (10..20).contains(&(i % w)) && (10..20).contains(&(i / w))).collect();
+    let mask = Mask::from_fn(w, h, |x, y| (10..20).contains(&x) && (10..20).contains(&y));
     let item = render::OverlayItem { mask: &mask, bbox: Some([10.0, 10.0, 19.0, 19.0]), label: "0 cup 0.50".into() };
     let img = render::overlay(w, h, &rgb, &[item]);
     assert_eq!(img.dimensions(), (w, h));
@@ -165,8 +170,13 @@ fn the_view_frames_the_objects_in_their_colour_on_a_light_ground() {
     let in_box = |u: u32, v: u32| (20..40).contains(&u) && (14..34).contains(&v);
     let depth: Vec<f32> = (0..48).flat_map(|v| (0..64).map(move |u| if in_box(u, v) { 1.5 } else { 2.0 })).collect();
     let depth = DepthImage::from_metres(64, 48, depth).unwrap();
-    let instances =
-        vec![Instance { mask: Mask::from_fn(64, 48, in_box), class_name: "box".into(), score: 0.9, bbox: None }];
+    let instances = vec![Instance {
+        mask: Mask::from_fn(64, 48, in_box),
+        class_name: "box".into(),
+        score: 0.9,
+        bbox: None,
+        label: None,
+    }];
     let frame = lift_frame(&camera, &depth, None, &instances, &LiftConfig::default()).unwrap();
     let (w, h) = (64 * render::VIEW_SCALE, 48 * render::VIEW_SCALE);
     let img = render::oblique_view(&frame, w, h);

@@ -93,7 +93,7 @@ mod tests {
     use burn::tensor::{Device, Tensor};
 
     use super::upsample_nearest;
-    use crate::transfer::{floats, to_device};
+    use crate::host_device::{floats, to_device};
 
     /// The channels-last 2x repeat is `interpolate(nearest)` to the double size, value for
     /// value, on every backend (and the general path for other sizes).

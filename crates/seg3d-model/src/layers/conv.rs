@@ -12,9 +12,9 @@ pub use seg3d_kernels::ConvSpec;
 use seg3d_kernels::PackedConv2d;
 
 use crate::error::Result;
+use crate::host_device::to_device;
 use crate::layers::frozen_batch_norm::FrozenBatchNorm;
 use crate::layers::fused_conv::{fused_conv2d, packed_conv2d};
-use crate::transfer::to_device;
 use crate::weights::WeightScope;
 
 /// A 2D convolution with bias (batch norm already folded in where there was one).

@@ -16,8 +16,8 @@ pub use seg3d_kernels::ConvTransposeSpec;
 use seg3d_kernels::PackedConvTranspose2d;
 
 use crate::error::Result;
+use crate::host_device::to_device;
 use crate::layers::fused_conv::packed_conv_transpose2d;
-use crate::transfer::to_device;
 use crate::weights::WeightScope;
 
 /// A transposed conv with bias, kernel = stride, no padding. Its weights are held once: packed
@@ -84,8 +84,8 @@ mod tests {
     use seg3d_kernels::{ConvTransposeSpec, PackedConvTranspose2d};
 
     use super::ConvTranspose2dLayer;
+    use crate::host_device::{floats, to_device};
     use crate::test_values::values;
-    use crate::transfer::{floats, to_device};
 
     /// NCHW values `x` of shape `[n, c, h, w]` in NHWC order.
     fn nhwc(x: &[f32], [_, c, h, w]: [usize; 4]) -> Vec<f32> {

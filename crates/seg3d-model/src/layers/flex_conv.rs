@@ -126,9 +126,9 @@ mod tests {
     use burn::tensor::{Device, Tensor};
     use seg3d_kernels::{Algorithm, ConvSpec, PackOptions, PackedConv2d};
 
+    use crate::host_device::{floats, to_device};
     use crate::layers::fused_conv::{fused_conv2d, packed_conv2d};
     use crate::test_values::values;
-    use crate::transfer::{floats, to_device};
 
     /// The conv in f64, NCHW, then `+ residual`, then ReLU: the exact result of the f32 inputs.
     fn reference(

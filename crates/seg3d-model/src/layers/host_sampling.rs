@@ -9,7 +9,7 @@
 use burn::tensor::{Device, Tensor};
 use seg3d_kernels::{Epilogue, Isa, KernelError, PackedConv2d, Tap, weighted_rows};
 
-use crate::transfer;
+use crate::host_device;
 
 /// Whether `device` is one of the CPU backends, for which the host kernels are used.
 pub fn on_host(device: &Device) -> bool {
@@ -95,7 +95,8 @@ impl HostWindow {
         let isa = Isa::from_env().ok()?;
         let [_, c, _, w] = feature.dims();
         let [y0, y1, x0, x1] = window;
-        let table = transfer::floats(feature.clone().slice([0..1, 0..c, y0..y1, x0..x1]).permute([0, 2, 3, 1])).ok()?;
+        let table =
+            host_device::floats(feature.clone().slice([0..1, 0..c, y0..y1, x0..x1]).permute([0, 2, 3, 1])).ok()?;
         Some(HostWindow { table, channels: c, width: w, window, isa })
     }
 

@@ -13,8 +13,8 @@ use burn::tensor::{Device, Tensor};
 use seg3d_kernels::{ConvSpec, PackedConv2d};
 
 use crate::error::Result;
+use crate::host_device::to_device;
 use crate::layers::fused_conv::packed_conv2d;
-use crate::transfer::to_device;
 use crate::weights::WeightScope;
 
 /// `y = x W + b`.

@@ -10,8 +10,8 @@ use std::collections::BTreeMap;
 
 use burn::tensor::Tensor;
 
+use crate::host_device::{index_tensor, to_device};
 use crate::layers::host_sampling::{HostWindow, Taps};
-use crate::transfer::{index_tensor, to_device};
 
 /// Parameters of one RoIAlign.
 #[derive(Debug, Clone, Copy)]
@@ -206,7 +206,7 @@ pub fn restore_order(t: Tensor<4>, order: &[usize]) -> Tensor<4> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::transfer::floats;
+    use crate::host_device::floats;
     use burn::tensor::Device;
 
     fn params(output: usize, sampling_ratio: usize, aligned: bool, spatial_scale: f32) -> RoiAlignParams {

@@ -49,7 +49,7 @@ mod tests {
     use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 
     use super::*;
-    use crate::transfer::{floats, to_device};
+    use crate::host_device::{floats, to_device};
 
     /// The weights of PyTorch's formula at the borders and inside: the first and last outputs
     /// copy the edge input, the others mix neighbours 3:1.

@@ -13,11 +13,11 @@ use super::box_coder::{clip, decode};
 use crate::backbone::{FeatureMaps, PYRAMID_LEVELS};
 use crate::config::{Flavour, ModelConfig, RpnConfig};
 use crate::error::Result;
+use crate::host_device::{self, index_tensor};
 use crate::layers::conv::{Conv2dLayer, ConvSpec};
 use crate::layers::nms::batched_nms;
 use crate::layers::top_k::top_k_descending;
 use crate::preprocess::Preprocessed;
-use crate::transfer::{self, index_tensor};
 use crate::weights::WeightScope;
 
 /// The RPN head, shared by all levels.
@@ -143,7 +143,7 @@ impl Rpn {
             // KB even at full size), and a host partial sort is exact and fast on every
             // backend, where a device top-k is slow on some (software Vulkan). Only the deltas
             // of the selected anchors come back.
-            let all_logits = transfer::floats(logits)?;
+            let all_logits = host_device::floats(logits)?;
             let top_idx = top_k_descending(&all_logits, rpn.pre_nms_top_n);
             let cut = (all_logits.len() > top_idx.len()).then(|| {
                 let mut taken = vec![false; all_logits.len()];
@@ -155,7 +155,7 @@ impl Rpn {
             out.top_k_cut.push(cut);
             let device = map.tensor.device();
             let selected = index_tensor(top_idx.iter().map(|&i| i as i64).collect(), &device);
-            let top_deltas = transfer::boxes(&transfer::floats(deltas.select(0, selected))?);
+            let top_deltas = host_device::boxes(&host_device::floats(deltas.select(0, selected))?);
 
             let anchors = self.anchors.anchors(level, map.stride, [h, w], pre.padded);
             for (&idx, d) in top_idx.iter().zip(&top_deltas) {

@@ -13,9 +13,9 @@ use super::poolers::RoiPooler;
 use crate::backbone::FeatureMaps;
 use crate::config::{Flavour, ModelConfig};
 use crate::error::Result;
+use crate::host_device::index_tensor;
 use crate::layers::conv::{Conv2dLayer, ConvSpec};
 use crate::layers::conv_transpose::{ConvTranspose2dLayer, ConvTransposeSpec};
-use crate::transfer::index_tensor;
 use crate::weights::WeightScope;
 
 /// Detections per pass through the head's convs, deconv and predictor: 16 x 196 pixels per
@@ -132,11 +132,11 @@ mod tests {
 
     use super::{BOXES_PER_PASS, StandardMaskHead, select_class_channel};
     use crate::config::Flavour;
+    use crate::host_device::{floats, to_device};
     use crate::layers::conv::{Conv2dLayer, ConvSpec};
     use crate::layers::conv_transpose::{ConvTranspose2dLayer, ConvTransposeSpec};
     use crate::roi_heads::poolers::RoiPooler;
     use crate::test_values::values;
-    use crate::transfer::{floats, to_device};
 
     /// A head of two 3x3 convs, the 2x2 deconv and a 1x1 predictor, with seeded weights.
     fn head(c: usize, classes: usize, device: &Device) -> StandardMaskHead {

@@ -22,8 +22,8 @@ use burn::tensor::{Device, Tensor};
 use crate::backbone::FeatureMaps;
 use crate::config::{MaskHeadKind, ModelConfig};
 use crate::error::Result;
+use crate::host_device;
 use crate::preprocess::Preprocessed;
-use crate::transfer;
 use crate::weights::WeightScope;
 
 /// The mask head of a model: one of two kinds.
@@ -99,7 +99,7 @@ impl RoiHeads {
     /// Box head and predictor on pooled features.
     pub fn box_predictions(&self, pooled: Tensor<4>) -> Result<BoxHeadOutput> {
         let (logits, deltas) = self.box_predictor.forward(self.box_head.forward(pooled));
-        Ok(BoxHeadOutput { class_logits: transfer::floats(logits)?, box_regression: transfer::floats(deltas)? })
+        Ok(BoxHeadOutput { class_logits: host_device::floats(logits)?, box_regression: host_device::floats(deltas)? })
     }
 
     /// Detections (resized coordinates) of `proposals`.
@@ -142,6 +142,6 @@ impl RoiHeads {
             }
         };
         let side = probs.dims()[2];
-        Ok((transfer::floats(probs)?, side))
+        Ok((host_device::floats(probs)?, side))
     }
 }

@@ -7,9 +7,9 @@ use rayon::prelude::*;
 
 use crate::backbone::{FeatureMap, FeatureMaps};
 use crate::config::Flavour;
+use crate::host_device::to_device;
 use crate::layers::host_sampling::Taps;
 use crate::layers::roi_align::{RoiAlignParams, push_roi_taps, restore_order, roi_align};
-use crate::transfer::to_device;
 
 /// Canonical box size and level of the level mapping (both flavours).
 const CANONICAL_SIZE: f32 = 224.0;
@@ -155,7 +155,7 @@ mod tests {
 
     use super::*;
     use crate::backbone::PYRAMID_LEVELS;
-    use crate::transfer::floats;
+    use crate::host_device::floats;
 
     /// The host pooler gives, bit for bit, what pooling level by level gives (each level's
     /// boxes together, concatenated, reordered), for boxes on every level, in mixed order, one

@@ -46,6 +46,7 @@ pub fn lift_true_masks(r: &ReadBack) -> LiftedFrame {
                 class_name: o.class.name().into(),
                 score: 1.0,
                 bbox: None,
+                label: None,
             })
             .collect();
     lift_frame(&r.camera, &r.depth, None, &instances, &exact_config()).unwrap()

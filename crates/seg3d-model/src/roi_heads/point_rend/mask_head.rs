@@ -31,12 +31,12 @@ use super::point_head::{PointLogits, StandardPointHead, own_class};
 use crate::backbone::FeatureMaps;
 use crate::config::{ModelConfig, PointRendConfig};
 use crate::error::{ModelError, Result};
+use crate::host_device::{self, index_tensor, to_device};
 use crate::layers::conv::{Conv2dLayer, ConvSpec};
 use crate::layers::host_sampling::on_host;
 use crate::layers::linear::LinearLayer;
 use crate::layers::upsample::upsample_2x_bilinear;
 use crate::roi_heads::mask_head::mask_classes;
-use crate::transfer::{self, index_tensor, to_device};
 use crate::weights::WeightScope;
 
 /// The feature map both heads sample.
@@ -83,7 +83,7 @@ impl LogitsGrid {
     fn new(logits: Tensor<4>) -> Result<Self> {
         let [maps, _, side, _] = logits.dims();
         Ok(if on_host(&logits.device()) {
-            LogitsGrid::Host { values: transfer::floats(logits)?, maps, side }
+            LogitsGrid::Host { values: host_device::floats(logits)?, maps, side }
         } else {
             LogitsGrid::Device(Box::new(logits))
         })
@@ -118,7 +118,7 @@ impl LogitsGrid {
             LogitsGrid::Host { values, .. } => Ok(values.iter().map(|v| -v.abs()).collect()),
             LogitsGrid::Device(t) => {
                 let [d, _, s, _] = t.dims();
-                transfer::floats((**t).clone().abs().neg().reshape([d, s * s]))
+                host_device::floats((**t).clone().abs().neg().reshape([d, s * s]))
             }
         }
     }
@@ -128,7 +128,7 @@ impl LogitsGrid {
         let [d, _, p] = values.dims();
         match self {
             LogitsGrid::Host { values: mut values_host, maps, side } => {
-                let new = transfer::floats(values)?;
+                let new = host_device::floats(values)?;
                 for (i, (&cell, v)) in chosen.iter().zip(new).enumerate() {
                     values_host[(i / p) * side * side + cell as usize] = v;
                 }

@@ -8,9 +8,9 @@ use burn::tensor::{Device, Tensor};
 use rayon::prelude::*;
 
 use crate::backbone::FeatureMap;
+use crate::host_device::to_device;
 use crate::layers::host_sampling::{HostWindow, Taps, apply_taps};
 use crate::layers::top_k::top_k_descending;
-use crate::transfer::to_device;
 
 /// `point_sample`: bilinear sampling of `input [N, C, H, W]` at `coords [N, Ho, Wo, 2]` given
 /// in [0, 1] x [0, 1] of the map (align_corners false, zeros outside).

@@ -28,9 +28,9 @@ use seg3d_kernels::{ChainLayer, Epilogue, PackedConv2d, RowSource, forward_chain
 use super::point_features::{FineFeatures, point_sample};
 use crate::config::PointRendConfig;
 use crate::error::Result;
+use crate::host_device::{floats, index_tensor, to_device};
 use crate::layers::host_sampling::{HostWindow, Taps, on_host};
 use crate::layers::linear::LinearLayer;
-use crate::transfer::{floats, index_tensor, to_device};
 use crate::weights::WeightScope;
 
 /// One layer of the point MLP.
