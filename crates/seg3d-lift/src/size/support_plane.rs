@@ -96,6 +96,30 @@ pub(crate) fn fit(
         });
     }
     let needed = config.min_plane_points.max((config.min_plane_fraction * ring.len() as f64).ceil() as usize);
+    let planes = ring_planes(ring, threshold, needed, config);
+    let found = planes.len();
+    let Some((plane, t)) = plane_it_stands_on(object, planes) else {
+        return Err(SizeError::NoSupportPlane { points: ring.len(), planes: found, needed });
+    };
+    let support = SupportPlane {
+        normal: [plane.normal.x, plane.normal.y, plane.normal.z],
+        offset_m: plane.offset,
+        ring_points: ring.len(),
+        inliers: plane.inliers.len(),
+        rms_m: plane.rms,
+        threshold_m: t,
+        centroid_m: [plane.centroid.x, plane.centroid.y, plane.centroid.z],
+        offset_sigma_m: plane.offset_sigma,
+        tilt_sigma_rad: plane.tilt_sigma,
+    };
+    Ok((support, plane))
+}
+
+/// Up to three planes in `ring`, each found by RANSAC among the points the
+/// earlier ones left, refitted with a widened threshold, of at least `needed`
+/// inliers (indices into `ring`) and not seen near grazing; with the inlier
+/// distance each ended at.
+fn ring_planes(ring: &[Vector3<f64>], threshold: f64, needed: usize, config: &SizeConfig) -> Vec<(PlaneFit, f64)> {
     let mut rng = SplitMix64::new(config.seed);
     let mut remaining: Vec<usize> = (0..ring.len()).collect();
     let mut planes: Vec<(PlaneFit, f64)> = Vec::new();
@@ -104,22 +128,10 @@ pub(crate) fn fit(
             break;
         }
         let pts: Vec<Vector3<f64>> = remaining.iter().map(|&i| ring[i]).collect();
-        let Some(mut plane) = ransac_plane(&pts, threshold, config.ransac_iterations, &mut rng) else {
+        let Some(plane) = ransac_plane(&pts, threshold, config.ransac_iterations, &mut rng) else {
             break;
         };
-        let mut t = threshold;
-        for _ in 0..3 {
-            let t_new = (3.5 * plane.rms).clamp(threshold, 4.0 * threshold);
-            if t_new <= t {
-                break;
-            }
-            t = t_new;
-            let idx: Vec<usize> = (0..pts.len()).filter(|&i| plane.distance(&pts[i]).abs() <= t).collect();
-            match least_squares(&pts, &idx) {
-                Some(p) => plane = p,
-                None => break,
-            }
-        }
+        let (mut plane, t) = widen_to_residuals(&pts, plane, threshold);
         if plane.inliers.len() < needed {
             break;
         }
@@ -134,7 +146,33 @@ pub(crate) fn fit(
             planes.push((plane, t));
         }
     }
-    let found = planes.len();
+    planes
+}
+
+/// Refits `plane` to the points of `pts` within `3.5 rms` of it (between
+/// `threshold` and four times it), up to three times while that distance
+/// grows; the plane and the distance it ended at.
+fn widen_to_residuals(pts: &[Vector3<f64>], mut plane: PlaneFit, threshold: f64) -> (PlaneFit, f64) {
+    let mut t = threshold;
+    for _ in 0..3 {
+        let t_new = (3.5 * plane.rms).clamp(threshold, 4.0 * threshold);
+        if t_new <= t {
+            break;
+        }
+        t = t_new;
+        let idx: Vec<usize> = (0..pts.len()).filter(|&i| plane.distance(&pts[i]).abs() <= t).collect();
+        match least_squares(pts, &idx) {
+            Some(p) => plane = p,
+            None => break,
+        }
+    }
+    (plane, t)
+}
+
+/// Of `planes`, the one `object` stands on: facing it (flipped if need be),
+/// with 90% of its points above; one it touches before one it does not, then
+/// the most inliers, or else the nearest below it.
+fn plane_it_stands_on(object: &[Vector3<f64>], planes: Vec<(PlaneFit, f64)>) -> Option<(PlaneFit, f64)> {
     let mut best: Option<(bool, usize, f64, PlaneFit, f64)> = None;
     for (plane, t) in planes {
         let mut heights: Vec<f64> = object.iter().map(|p| plane.distance(p)).collect();
@@ -164,19 +202,5 @@ pub(crate) fn fit(
             best = Some((touching, plane.inliers.len(), lowest, plane, t));
         }
     }
-    let Some((_, _, _, plane, t)) = best else {
-        return Err(SizeError::NoSupportPlane { points: ring.len(), planes: found, needed });
-    };
-    let support = SupportPlane {
-        normal: [plane.normal.x, plane.normal.y, plane.normal.z],
-        offset_m: plane.offset,
-        ring_points: ring.len(),
-        inliers: plane.inliers.len(),
-        rms_m: plane.rms,
-        threshold_m: t,
-        centroid_m: [plane.centroid.x, plane.centroid.y, plane.centroid.z],
-        offset_sigma_m: plane.offset_sigma,
-        tilt_sigma_rad: plane.tilt_sigma,
-    };
-    Ok((support, plane))
+    best.map(|(_, _, _, plane, t)| (plane, t))
 }
