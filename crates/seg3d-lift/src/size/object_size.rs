@@ -69,10 +69,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::lifter::surface_depth::Samples;
 use crate::size::depth_noise::NoiseModel;
-use crate::size::diameter::{self, DiameterMethod, Ray};
+use crate::size::diameter::{self, DiameterFit, DiameterMethod, Ray};
 use crate::size::min_area_rect::min_area_rect;
-use crate::size::outline::{Outline, OutlineSource};
-use crate::size::plane_fit::{SplitMix64, least_squares, ransac_plane};
+use crate::size::outline::{Outline, OutlinePoint, OutlineSource};
+use crate::size::plane_fit::{PlaneFit, SplitMix64, least_squares, ransac_plane};
 use crate::size::shape_hint::ShapeHint;
 use crate::size::size_config::SizeConfig;
 use crate::size::size_error::SizeError;
@@ -260,20 +260,79 @@ pub(crate) fn measure_size(input: &SizeInput<'_>) -> Result<ObjectSize, SizeErro
         return Err(SizeError::NoPoints);
     }
     let shape = ShapeHint::for_class(input.class_name);
+    let (plane, fit) = fit_plane(input)?;
+    let (noise, depth_sigma_source) = depth_noise(input, &fit);
+    let points = surface_points(samples, &noise, cfg.surface_fit_radius_px as f64);
+    let outline = lift_outline(input, &noise);
 
-    // Support plane; a known noisy sensor widens the inlier distance to 3σ.
+    let truncated = input.outline.touches_border;
+    let occluded_count = occluded_outline_points(input, &outline, &plane, &noise);
+    let occluded = occluded_count >= MIN_OCCLUDED_POINTS;
+    let lower_bound = truncated || occluded;
+
+    // Candidates for the height and the footprint.
+    let use_outline = matches!(shape, ShapeHint::BoxLike | ShapeHint::Disc);
+    let candidates: Vec<Bounded> =
+        if use_outline { points.iter().chain(&outline.lifted).copied().collect() } else { points.clone() };
+
+    let fit_d = fit_diameter(shape, input, &noise, &points, &outline.rays, &fit);
+    let height = height(&candidates, points.len(), samples, &fit, fit_d, lower_bound)?;
+
+    // Footprint: box-like objects (a round object's is its diameter's circle).
+    let footprint =
+        if shape == ShapeHint::BoxLike { footprint(&candidates, &fit.normal, fit.offset, lower_bound) } else { None };
+    let diameter = fit_d.map(|d| Diameter {
+        value: SizeEstimate::new(d.value, d.pixel, d.depth, lower_bound),
+        method: d.method,
+        center_m: d.center.into(),
+        axis: d.axis.into(),
+    });
+
+    // Degenerate geometry (a plane through the camera, a silhouette of a
+    // few pixels) must not put a NaN in the report: such a part is dropped.
+    if !height.is_finite() {
+        return Err(SizeError::Degenerate { what: "height".to_string() });
+    }
+    let footprint = footprint.filter(|f| f.length.is_finite() && f.width.is_finite());
+    let diameter = diameter.filter(|d| d.value.is_finite() && d.center_m.iter().all(|c| c.is_finite()));
+    Ok(ObjectSize {
+        shape,
+        height,
+        footprint,
+        diameter,
+        support_plane: plane,
+        truncated,
+        occluded,
+        lower_bound,
+        pixel_size_mm: input.median_depth / input.camera.fx * 1e3,
+        depth_sigma_mm: noise.sigma(input.median_depth) * 1e3,
+        depth_sigma_source,
+        surface_points: samples.points.len(),
+        reclaimed_points: input.reclaimed,
+        outline: outline_summary(input.outline, outline.lifted.len(), occluded_count),
+    })
+}
+
+/// The support plane under the object; a known noisy sensor widens the
+/// inlier distance to 3σ at the ring's median depth.
+fn fit_plane(input: &SizeInput<'_>) -> Result<(SupportPlane, PlaneFit), SizeError> {
+    let cfg = input.config;
     let ring_z = median(input.ring.iter().map(|p| p.z).collect());
     let step_at_1m = cfg.depth_noise.step_at_1m_m;
     let threshold = match cfg.depth_noise.sigma_at_1m_m {
         Some(at_1m) => cfg.plane_threshold_m.max(3.0 * NoiseModel { at_1m, step_at_1m }.sigma(ring_z)),
         None => cfg.plane_threshold_m,
     };
-    let (plane, fit) = support_plane::fit(input.ring, &samples.points, threshold, cfg)?;
-    let n = fit.normal;
-    let offset = fit.offset;
+    support_plane::fit(input.ring, &input.samples.points, threshold, cfg)
+}
 
-    // Depth noise.
-    let (noise, depth_sigma_source) = match cfg.depth_noise.sigma_at_1m_m {
+/// Depth noise σ(z): the configured model, or else one estimated from the
+/// support plane's residuals.
+fn depth_noise(input: &SizeInput<'_>, fit: &PlaneFit) -> (NoiseModel, NoiseSource) {
+    let cfg = input.config;
+    let n = fit.normal;
+    let step_at_1m = cfg.depth_noise.step_at_1m_m;
+    match cfg.depth_noise.sigma_at_1m_m {
         Some(at_1m) => (NoiseModel { at_1m, step_at_1m }, NoiseSource::Config),
         None => {
             let inl = &fit.inliers;
@@ -286,11 +345,13 @@ pub(crate) fn measure_size(input: &SizeInput<'_>) -> Result<ObjectSize, SizeErro
             let at_1m = if z > 0.0 { sigma_z / (z * z) } else { 0.0 };
             (NoiseModel { at_1m, step_at_1m }, NoiseSource::PlaneResiduals)
         }
-    };
+    }
+}
 
-    // Points, re-estimated by local planar fits.
-    let r_fit = cfg.surface_fit_radius_px as f64;
-    let points: Vec<Bounded> = samples
+/// The object's points, each re-estimated by the local planar fit of radius
+/// `r_fit` around it where that neighbourhood is planar.
+fn surface_points(samples: &Samples, noise: &NoiseModel, r_fit: f64) -> Vec<Bounded> {
+    samples
         .points
         .iter()
         .zip(&samples.pixels)
@@ -308,9 +369,26 @@ pub(crate) fn measure_size(input: &SizeInput<'_>) -> Result<ObjectSize, SizeErro
                 _ => Bounded { x: *x, moved: *x, sigma_z: s },
             }
         })
-        .collect();
+        .collect()
+}
 
-    // Outline rays, and the outline lifted at the object's surface depth.
+/// The outline's rays, and the outline lifted at the object's surface depth
+/// (see the module docs, step 4).
+struct LiftedOutline {
+    /// The outline points the camera unprojects (the others are skipped).
+    kept: Vec<OutlinePoint>,
+    /// Their rays, through the point and through it moved by its localisation.
+    rays: Vec<Ray>,
+    /// Each kept point's surface depth: the local fit's where it was lifted,
+    /// else the nearest object point's, if one is near.
+    surface_z: Vec<Option<f64>>,
+    /// The outline points lifted.
+    lifted: Vec<Bounded>,
+}
+
+fn lift_outline(input: &SizeInput<'_>, noise: &NoiseModel) -> LiftedOutline {
+    let samples = input.samples;
+    let r_fit = input.config.surface_fit_radius_px as f64;
     let e = input.erosion_px as f64;
     let mut rays: Vec<Ray> = Vec::with_capacity(input.outline.points.len());
     let mut lifted: Vec<Bounded> = Vec::new();
@@ -340,35 +418,50 @@ pub(crate) fn measure_size(input: &SizeInput<'_>) -> Result<ObjectSize, SizeErro
         }
         surface_z.push(z_here);
     }
+    LiftedOutline { kept: kept_points, rays, surface_z, lifted }
+}
 
-    let truncated = input.outline.touches_border;
-    let occluded_count = occluded_points(
-        &kept_points,
-        &surface_z,
-        &plane,
+/// How many outline points another instance or the image border hides (see
+/// `occluded_points`).
+fn occluded_outline_points(
+    input: &SizeInput<'_>,
+    outline: &LiftedOutline,
+    plane: &SupportPlane,
+    noise: &NoiseModel,
+) -> usize {
+    let cfg = input.config;
+    occluded_points(
+        &outline.kept,
+        &outline.surface_z,
+        plane,
         |z| cfg.occlusion_margin_m + 3.0 * std::f64::consts::SQRT_2 * noise.sigma(z),
         (input.camera.width, input.camera.height),
         input.point_at,
         input.nearer_instance,
-    );
-    let occluded = occluded_count >= MIN_OCCLUDED_POINTS;
-    let lower_bound = truncated || occluded;
+    )
+}
 
-    // Candidates for the height and the footprint.
-    let use_outline = matches!(shape, ShapeHint::BoxLike | ShapeHint::Disc);
-    let candidates: Vec<Bounded> =
-        if use_outline { points.iter().chain(&lifted).copied().collect() } else { points.clone() };
-
-    // Diameter.
+/// The diameter of a round object from the silhouette's tangent `rays` (none
+/// for a box-like one).
+fn fit_diameter(
+    shape: ShapeHint,
+    input: &SizeInput<'_>,
+    noise: &NoiseModel,
+    points: &[Bounded],
+    rays: &[Ray],
+    fit: &PlaneFit,
+) -> Option<DiameterFit> {
+    let cfg = input.config;
+    let (n, offset) = (fit.normal, fit.offset);
     let smoothed: Vec<(Vector3<f64>, f64)> = points.iter().map(|b| (b.x, b.sigma_z)).collect();
     let band = 2.0 / input.camera.fx;
-    let fit_d = match shape {
+    match shape {
         ShapeHint::BoxLike => None,
         ShapeHint::Sphere => {
-            let raw: Vec<(Vector3<f64>, f64)> = samples.points.iter().map(|x| (*x, noise.sigma(x.z))).collect();
-            diameter::sphere(&rays, &n, offset, &raw)
+            let raw: Vec<(Vector3<f64>, f64)> = input.samples.points.iter().map(|x| (*x, noise.sigma(x.z))).collect();
+            diameter::sphere(rays, &n, offset, &raw)
         }
-        ShapeHint::UprightCylinder => diameter::vertical_axis(&rays, &n, offset, &smoothed, band),
+        ShapeHint::UprightCylinder => diameter::vertical_axis(rays, &n, offset, &smoothed, band),
         ShapeHint::Disc => {
             let zmed = input.median_depth;
             let t = cfg.plane_threshold_m.max(3.0 * noise.sigma(zmed));
@@ -378,34 +471,31 @@ pub(crate) fn measure_size(input: &SizeInput<'_>) -> Result<ObjectSize, SizeErro
                 .map(|f| if f.offset < 0.0 { f.flipped() } else { f });
             match face {
                 Some(f) if f.normal.dot(&n).abs() < std::f64::consts::FRAC_1_SQRT_2 => {
-                    diameter::disc_face(&rays, &f, &n)
+                    diameter::disc_face(rays, &f, &n)
                 }
-                _ => diameter::vertical_axis(&rays, &n, offset, &smoothed, band),
+                _ => diameter::vertical_axis(rays, &n, offset, &smoothed, band),
             }
         }
-    };
-    // Height, with the plane's own uncertainty at the top point.
+    }
+}
+
+/// The height above the support plane: the highest of `candidates` (the
+/// first `surface` of them the object's points, in `samples` order), with
+/// the plane's own uncertainty at the top point; a fitted shape's top where
+/// it gives one.
+fn height(
+    candidates: &[Bounded],
+    surface: usize,
+    samples: &Samples,
+    fit: &PlaneFit,
+    fit_d: Option<DiameterFit>,
+    lower_bound: bool,
+) -> Result<SizeEstimate, SizeError> {
+    let (n, offset) = (fit.normal, fit.offset);
     let hc: Vec<Candidate> = candidates.iter().map(|c| c.along(&n, offset)).collect();
     let Extreme { value: h, pixel: h_pixel, noise: h_noise, index: top } = extreme(&hc).ok_or(SizeError::NoPoints)?;
     let top_x = candidates[top].x;
-    // A top point samples a curved top at pixel centres; the top between
-    // them is higher by at most half the drop to the lower neighbour along
-    // each image axis (the tent, the sharpest concave top, attains it).
-    let sampling = if top < points.len() {
-        let [u, v] = samples.pixels[top];
-        let h_at = |du: i64, dv: i64| {
-            let (uu, vv) = (u as i64 + du, v as i64 + dv);
-            (uu >= 0 && vv >= 0).then(|| samples.index_at(uu as u32, vv as u32)).flatten().map(|k| hc[k].value)
-        };
-        let drop = |a: Option<f64>, b: Option<f64>| match (a, b) {
-            (Some(a), Some(b)) => (h - a.min(b)).max(0.0),
-            (Some(x), None) | (None, Some(x)) => (h - x).max(0.0),
-            (None, None) => 0.0,
-        };
-        (drop(h_at(-1, 0), h_at(1, 0)) + drop(h_at(0, -1), h_at(0, 1))) / 2.0
-    } else {
-        0.0
-    };
+    let sampling = if top < surface { top_sampling(samples, &hc, top, h) } else { 0.0 };
     let h_pixel = h_pixel + sampling;
     let lateral = {
         let d = top_x - fit.centroid;
@@ -414,51 +504,40 @@ pub(crate) fn measure_size(input: &SizeInput<'_>) -> Result<ObjectSize, SizeErro
     let plane_term = 3.0 * (fit.offset_sigma + fit.tilt_sigma * lateral);
     // A sphere's top is in the eroded band when seen from low down: the
     // fitted sphere gives it instead.
-    let height = match fit_d.and_then(|d| d.height) {
+    Ok(match fit_d.and_then(|d| d.height) {
         Some((top, pixel, depth)) => SizeEstimate::new(top, pixel, depth + plane_term, lower_bound),
         None => SizeEstimate::new(h, h_pixel, h_noise + plane_term, lower_bound),
-    };
-
-    // Footprint: box-like objects (a round object's is its diameter's circle).
-    let footprint = if shape == ShapeHint::BoxLike { footprint(&candidates, &n, offset, lower_bound) } else { None };
-    let diameter = fit_d.map(|d| Diameter {
-        value: SizeEstimate::new(d.value, d.pixel, d.depth, lower_bound),
-        method: d.method,
-        center_m: d.center.into(),
-        axis: d.axis.into(),
-    });
-
-    // Degenerate geometry (a plane through the camera, a silhouette of a
-    // few pixels) must not put a NaN in the report: such a part is dropped.
-    if !height.is_finite() {
-        return Err(SizeError::Degenerate { what: "height".to_string() });
-    }
-    let footprint = footprint.filter(|f| f.length.is_finite() && f.width.is_finite());
-    let diameter = diameter.filter(|d| d.value.is_finite() && d.center_m.iter().all(|c| c.is_finite()));
-    let outline_points = &input.outline.points;
-    Ok(ObjectSize {
-        shape,
-        height,
-        footprint,
-        diameter,
-        support_plane: plane,
-        truncated,
-        occluded,
-        lower_bound,
-        pixel_size_mm: input.median_depth / input.camera.fx * 1e3,
-        depth_sigma_mm: noise.sigma(input.median_depth) * 1e3,
-        depth_sigma_source,
-        surface_points: samples.points.len(),
-        reclaimed_points: input.reclaimed,
-        outline: OutlineSummary {
-            points: outline_points.len(),
-            from_probability: outline_points.iter().filter(|p| p.source == OutlineSource::Probability).count(),
-            on_image_border: outline_points.iter().filter(|p| p.source == OutlineSource::ImageBorder).count(),
-            lifted: lifted.len(),
-            median_localisation_px: median(outline_points.iter().map(|p| p.localisation_px).collect()),
-            occluded_points: occluded_count,
-        },
     })
+}
+
+/// A top point samples a curved top at pixel centres; the top between them is
+/// higher by at most half the drop to the lower neighbour along each image
+/// axis (the tent, the sharpest concave top, attains it). `top` indexes the
+/// object's points, `h` its height, `hc` every point's.
+fn top_sampling(samples: &Samples, hc: &[Candidate], top: usize, h: f64) -> f64 {
+    let [u, v] = samples.pixels[top];
+    let h_at = |du: i64, dv: i64| {
+        let (uu, vv) = (u as i64 + du, v as i64 + dv);
+        (uu >= 0 && vv >= 0).then(|| samples.index_at(uu as u32, vv as u32)).flatten().map(|k| hc[k].value)
+    };
+    let drop = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) => (h - a.min(b)).max(0.0),
+        (Some(x), None) | (None, Some(x)) => (h - x).max(0.0),
+        (None, None) => 0.0,
+    };
+    (drop(h_at(-1, 0), h_at(1, 0)) + drop(h_at(0, -1), h_at(0, 1))) / 2.0
+}
+
+fn outline_summary(outline: &Outline, lifted: usize, occluded_points: usize) -> OutlineSummary {
+    let outline_points = &outline.points;
+    OutlineSummary {
+        points: outline_points.len(),
+        from_probability: outline_points.iter().filter(|p| p.source == OutlineSource::Probability).count(),
+        on_image_border: outline_points.iter().filter(|p| p.source == OutlineSource::ImageBorder).count(),
+        lifted,
+        median_localisation_px: median(outline_points.iter().map(|p| p.localisation_px).collect()),
+        occluded_points,
+    }
 }
 
 /// Whether the eroded band between an outline point and the object's points
