@@ -276,6 +276,42 @@ impl Lifter {
         let Some(rect) = mask_ops::bounding_rect(mask, w, h) else {
             return out;
         };
+        let win = self.mask_window(index, mask, rect, w, h, &mut counts);
+        self.candidates(win, depth, &mut counts);
+        let remaining = counts.mask_pixels + counts.filled_pixels - counts.eroded_pixels;
+        if remaining == 0 {
+            out.counts = counts;
+            out.empty = Some(EmptyReason::ErodedAway);
+            return out;
+        }
+        let Some(band) = self.config.filter.band(&self.cand_z, &mut self.scratch) else {
+            out.counts = counts;
+            out.empty = Some(EmptyReason::NoValidDepth);
+            return out;
+        };
+        let (cloud, kept) = self.cloud_in(&band, w, color);
+        counts.points = kept;
+        counts.outliers = self.cand_z.len() - kept;
+        out.measurements = measure_points(cloud.points(), &mut self.scratch);
+        out.empty = (kept == 0).then_some(EmptyReason::AllOutliers);
+        out.cloud = cloud;
+        out.counts = counts;
+        out.band = Some(band);
+        out
+    }
+
+    /// Copies the mask's bounding `rect`, padded, into `self.window`; fills
+    /// its holes, adds it to the union of masks (and keeps the filled mask
+    /// for sizes), then erodes it. The window, with its pixel counts.
+    fn mask_window(
+        &mut self,
+        index: usize,
+        mask: &[bool],
+        rect: Rect,
+        w: usize,
+        h: usize,
+        counts: &mut StepCounts,
+    ) -> Rect {
         let erosion = self.config.erosion_px as usize;
         let win: Rect = rect.padded(erosion.max(1), w, h);
         let (ww, wh) = (win.width(), win.height());
@@ -301,7 +337,14 @@ impl Lifter {
             self.filled[index] = Some((win, self.window.clone()));
         }
         counts.eroded_pixels = mask_ops::erode(&mut self.window, ww, wh, erosion, &mut self.ops);
+        win
+    }
 
+    /// The eroded window's pixels with valid depth, into `self.cand_pixel`
+    /// (image index) and `self.cand_z`; the others counted as invalid.
+    fn candidates(&mut self, win: Rect, depth: &DepthImage, counts: &mut StepCounts) {
+        let w = depth.width() as usize;
+        let (ww, wh) = (win.width(), win.height());
         let range = self.config.depth_range;
         let values = depth.as_slice();
         self.cand_pixel.clear();
@@ -324,17 +367,10 @@ impl Lifter {
                 }
             }
         }
-        let remaining = counts.mask_pixels + counts.filled_pixels - counts.eroded_pixels;
-        if remaining == 0 {
-            out.counts = counts;
-            out.empty = Some(EmptyReason::ErodedAway);
-            return out;
-        }
-        let Some(band) = self.config.filter.band(&self.cand_z, &mut self.scratch) else {
-            out.counts = counts;
-            out.empty = Some(EmptyReason::NoValidDepth);
-            return out;
-        };
+    }
+
+    /// The candidates within `band`, as a cloud, and how many they are.
+    fn cloud_in(&self, band: &DepthBand, w: usize, color: Option<RgbView<'_>>) -> (PointCloud, usize) {
         let kept = self.cand_z.iter().filter(|&&z| band.contains(z)).count();
         let mut cloud = PointCloud::with_capacity(kept, color.is_some());
         for (&i, &z) in self.cand_pixel.iter().zip(&self.cand_z) {
@@ -347,14 +383,7 @@ impl Lifter {
             let zf = z as f64;
             cloud.push([(xn * zf) as f32, (yn * zf) as f32, z], color.map(|c| c.at(i)), [u as u32, v as u32]);
         }
-        counts.points = kept;
-        counts.outliers = self.cand_z.len() - kept;
-        out.measurements = measure_points(cloud.points(), &mut self.scratch);
-        out.empty = (kept == 0).then_some(EmptyReason::AllOutliers);
-        out.cloud = cloud;
-        out.counts = counts;
-        out.band = Some(band);
-        out
+        (cloud, kept)
     }
 
     /// The size of instance `i` (see [`ObjectSize`]), after the background
@@ -374,21 +403,7 @@ impl Lifter {
         let (w, h) = (depth.width() as usize, depth.height() as usize);
         let range = self.config.depth_range;
         let values = depth.as_slice();
-        // The ring: within ring_px of the filled mask, outside every dilated mask.
-        let pad = cfg.ring_px as usize;
-        let ring_win = Rect {
-            x0: win.x0.saturating_sub(pad),
-            y0: win.y0.saturating_sub(pad),
-            x1: (win.x1 + pad).min(w),
-            y1: (win.y1 + pad).min(h),
-        };
-        let (rw, rh) = (ring_win.width(), ring_win.height());
-        let mut ring_mask = vec![0u8; rw * rh];
-        for y in 0..win.height() {
-            let dst = (win.y0 + y - ring_win.y0) * rw + (win.x0 - ring_win.x0);
-            ring_mask[dst..dst + win.width()].copy_from_slice(&filled[y * win.width()..(y + 1) * win.width()]);
-        }
-        mask_ops::dilate(&mut ring_mask, rw, rh, pad, &mut self.ops);
+        let (ring_win, ring_mask) = dilated_window(*win, filled, cfg.ring_px as usize, w, h, &mut self.ops);
         // The eroded mask again, as lift_instance made it.
         let mut eroded = filled.clone();
         mask_ops::erode(&mut eroded, win.width(), win.height(), self.config.erosion_px as usize, &mut self.ops);
@@ -405,18 +420,8 @@ impl Lifter {
             let z = z as f64;
             (!z.is_nan()).then(|| nalgebra::Vector3::new(xn * z, yn * z, z))
         };
-        let mut ring = Vec::new();
-        for y in 0..rh {
-            for x in 0..rw {
-                let (u, v) = (ring_win.x0 + x, ring_win.y0 + y);
-                if ring_mask[y * rw + x] != 0
-                    && self.union[v * w + u] == 0
-                    && let Some(p) = point_at(u as u32, v as u32)
-                {
-                    ring.push(p);
-                }
-            }
-        }
+        // The ring: within ring_px of the filled mask, outside every dilated mask.
+        let mut ring = ring_points(ring_win, &ring_mask, &self.union, w, &point_at);
         // Only the ring near the object in 3D.
         let c = nalgebra::Vector3::from(m.centroid);
         let radius = obj
@@ -507,4 +512,55 @@ pub fn lift_frame(
     config: &LiftConfig,
 ) -> Result<LiftedFrame> {
     Lifter::new(camera.clone(), config.clone())?.lift(depth, color, instances)
+}
+
+/// `win` padded by `pad` (within the `w` x `h` image), holding the mask
+/// `filled` of `win` dilated by `pad`.
+fn dilated_window(
+    win: Rect,
+    filled: &[u8],
+    pad: usize,
+    w: usize,
+    h: usize,
+    ops: &mut mask_ops::Scratch,
+) -> (Rect, Vec<u8>) {
+    let ring_win = Rect {
+        x0: win.x0.saturating_sub(pad),
+        y0: win.y0.saturating_sub(pad),
+        x1: (win.x1 + pad).min(w),
+        y1: (win.y1 + pad).min(h),
+    };
+    let (rw, rh) = (ring_win.width(), ring_win.height());
+    let mut ring_mask = vec![0u8; rw * rh];
+    for y in 0..win.height() {
+        let dst = (win.y0 + y - ring_win.y0) * rw + (win.x0 - ring_win.x0);
+        ring_mask[dst..dst + win.width()].copy_from_slice(&filled[y * win.width()..(y + 1) * win.width()]);
+    }
+    mask_ops::dilate(&mut ring_mask, rw, rh, pad, ops);
+    (ring_win, ring_mask)
+}
+
+/// The points of the pixels of `ring_win` inside `ring_mask` and outside
+/// `union` (a `w`-wide image) that have one.
+fn ring_points(
+    ring_win: Rect,
+    ring_mask: &[u8],
+    union: &[u8],
+    w: usize,
+    point_at: &impl Fn(u32, u32) -> Option<nalgebra::Vector3<f64>>,
+) -> Vec<nalgebra::Vector3<f64>> {
+    let (rw, rh) = (ring_win.width(), ring_win.height());
+    let mut ring = Vec::new();
+    for y in 0..rh {
+        for x in 0..rw {
+            let (u, v) = (ring_win.x0 + x, ring_win.y0 + y);
+            if ring_mask[y * rw + x] != 0
+                && union[v * w + u] == 0
+                && let Some(p) = point_at(u as u32, v as u32)
+            {
+                ring.push(p);
+            }
+        }
+    }
+    ring
 }
