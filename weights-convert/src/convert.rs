@@ -173,12 +173,57 @@ pub fn convert(req: &Request) -> Result<Summary, ConvertError> {
         return Err(ConvertError::Format("the output would replace the input; choose another output path".into()));
     }
     let ck = read_checkpoint(&req.input)?;
+    let (tensors, stripped_prefix) = strip_module_prefixes(ck.tensors)?;
+    let ChosenModel { config, preset, detected, label: model_label, config_source } =
+        choose_model(&req.model, &tensors)?;
 
-    // Names: strip DataParallel's `module.` prefixes; refuse duplicates.
+    let expected = MaskRcnn::expected_tensors(&config)?;
+    let expected_shapes: HashMap<&str, &[usize]> = expected.iter().map(|(n, s)| (n.as_str(), s.as_slice())).collect();
+    let Sorted { kept, order, mut dropped, renamed, warnings } = sort_tensors(tensors, &config, &expected_shapes);
+    let unexpected = check_tensors(req, model_label, &expected, &expected_shapes, &kept, &order)?;
+    dropped.extend(unexpected.into_iter().map(|n| (n, DropReason::Unused)));
+
+    // Encode in the expected order and write.
+    let (encoded, parameters) = encode_tensors(req.dtype, &expected, &kept)?;
+    let views = encoded
+        .iter()
+        .map(|(n, s, b)| TensorView::new(req.dtype.safetensors(), s.clone(), b).map(|v| (n.clone(), v)))
+        .collect::<Result<Vec<_>, _>>()?;
+    // The config and a SHA-256 of every tensor's bytes and of the config, so that a reader
+    // notices damage that the safetensors header cannot (see seg3d_model::WeightFile::verify_digests).
+    let metadata = BTreeMap::from([(CONFIG_METADATA_KEY.to_string(), config_json(&config))]);
+    let bytes = write_atomically(&req.output, views, metadata, &expected)?;
+
+    Ok(Summary {
+        input: req.input.clone(),
+        output: req.output.clone(),
+        format: ck.format,
+        preset,
+        detected,
+        config_source,
+        config,
+        tensors: expected.len(),
+        parameters,
+        dtype: req.dtype,
+        bytes,
+        state_dict_key: ck.state_dict_key,
+        dropped_entries: ck.other_entries,
+        dropped,
+        non_tensors: ck.non_tensors,
+        stripped_prefix,
+        renamed,
+        warnings,
+        elapsed: start.elapsed(),
+    })
+}
+
+/// The tensors with DataParallel's `module.` prefixes stripped, and how many
+/// had one; refuses two names that become the same.
+fn strip_module_prefixes(named: Vec<(String, RawTensor)>) -> Result<(Vec<(String, RawTensor)>, usize), ConvertError> {
     let mut stripped_prefix = 0;
-    let mut tensors: Vec<(String, RawTensor)> = Vec::with_capacity(ck.tensors.len());
+    let mut tensors: Vec<(String, RawTensor)> = Vec::with_capacity(named.len());
     let mut seen: HashMap<String, String> = HashMap::new();
-    for (name, t) in ck.tensors {
+    for (name, t) in named {
         let mut short = name.as_str();
         while let Some(rest) = short.strip_prefix("module.") {
             short = rest;
@@ -191,8 +236,24 @@ pub fn convert(req: &Request) -> Result<Summary, ConvertError> {
         }
         tensors.push((short.to_string(), t));
     }
+    Ok((tensors, stripped_prefix))
+}
 
-    let (config, preset, detected, model_label, config_source) = match &req.model {
+/// The model a conversion is for, as [`choose_model`] decided it.
+struct ChosenModel {
+    config: ModelConfig,
+    preset: Option<Preset>,
+    /// Whether the preset was detected from the names.
+    detected: bool,
+    /// The model, in words, for messages.
+    label: String,
+    config_source: Option<PathBuf>,
+}
+
+/// The model `choice` names (or the preset the tensor names give); refuses
+/// one of the other flavour than the names.
+fn choose_model(choice: &ModelChoice, tensors: &[(String, RawTensor)]) -> Result<ChosenModel, ConvertError> {
+    let (config, preset, detected, model_label, config_source) = match choice {
         ModelChoice::Detect => {
             let names: Vec<&str> = tensors.iter().map(|(n, _)| n.as_str()).collect();
             let p = presets::detect(&names).map_err(ConvertError::NoPreset)?;
@@ -219,11 +280,29 @@ pub fn convert(req: &Request) -> Result<Summary, ConvertError> {
             ),
         });
     }
+    Ok(ChosenModel { config, preset, detected, label: model_label, config_source })
+}
 
-    let expected = MaskRcnn::expected_tensors(&config)?;
-    let expected_shapes: HashMap<&str, &[usize]> = expected.iter().map(|(n, s)| (n.as_str(), s.as_slice())).collect();
+/// The checkpoint's tensors sorted by [`sort_tensors`].
+struct Sorted {
+    /// By name (the model's, after renaming).
+    kept: HashMap<String, RawTensor>,
+    /// The kept names in checkpoint order.
+    order: Vec<String>,
+    dropped: Vec<(String, DropReason)>,
+    /// `(checkpoint name, model name)`.
+    renamed: Vec<(String, String)>,
+    warnings: Vec<String>,
+}
 
-    // Drops and renames.
+/// Drops batch counters and (Detectron2) pixel statistics, warning where the
+/// latter disagree with the config; renames published names to the model's
+/// where that fills an expected tensor; keeps the rest.
+fn sort_tensors(
+    tensors: Vec<(String, RawTensor)>,
+    config: &ModelConfig,
+    expected_shapes: &HashMap<&str, &[usize]>,
+) -> Sorted {
     let mut dropped = Vec::new();
     let mut renamed = Vec::new();
     let mut warnings = Vec::new();
@@ -265,10 +344,22 @@ pub fn convert(req: &Request) -> Result<Summary, ConvertError> {
         order.push(name.clone());
         kept.insert(name, t);
     }
+    Sorted { kept, order, dropped, renamed, warnings }
+}
 
-    // Check every tensor before writing anything.
+/// Checks every tensor before anything is written: each expected one
+/// present with its shape, and (unless `--allow-extra`) no other. The other
+/// tensors, sorted (they are dropped as unused).
+fn check_tensors(
+    req: &Request,
+    model_label: String,
+    expected: &[(String, Vec<usize>)],
+    expected_shapes: &HashMap<&str, &[usize]>,
+    kept: &HashMap<String, RawTensor>,
+    order: &[String],
+) -> Result<Vec<String>, ConvertError> {
     let mut mismatch = Mismatch::default();
-    for (name, shape) in &expected {
+    for (name, shape) in expected {
         match kept.get(name) {
             None => mismatch.missing.push((name.clone(), shape.clone())),
             Some(t) if t.shape != *shape => mismatch.shapes.push(ShapeMismatch {
@@ -300,47 +391,27 @@ pub fn convert(req: &Request) -> Result<Summary, ConvertError> {
         return Err(ConvertError::Mismatch { model: model_label, mismatch, hint });
     }
     unexpected.sort();
-    dropped.extend(unexpected.into_iter().map(|n| (n, DropReason::Unused)));
+    Ok(unexpected)
+}
 
-    // Encode in the expected order and write.
-    let mut encoded: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::with_capacity(expected.len());
+/// A tensor's name, shape and encoded bytes.
+type Encoded = (String, Vec<usize>, Vec<u8>);
+
+/// The expected tensors encoded as `dtype`, in order, with their parameter count.
+fn encode_tensors(
+    dtype: OutDtype,
+    expected: &[(String, Vec<usize>)],
+    kept: &HashMap<String, RawTensor>,
+) -> Result<(Vec<Encoded>, usize), ConvertError> {
+    let mut encoded: Vec<Encoded> = Vec::with_capacity(expected.len());
     let mut parameters = 0;
-    for (name, shape) in &expected {
+    for (name, shape) in expected {
         let t = &kept[name];
-        let bytes = t.encode(req.dtype).map_err(|reason| ConvertError::Tensor { name: name.clone(), reason })?;
+        let bytes = t.encode(dtype).map_err(|reason| ConvertError::Tensor { name: name.clone(), reason })?;
         parameters += t.numel();
         encoded.push((name.clone(), shape.clone(), bytes));
     }
-    let views = encoded
-        .iter()
-        .map(|(n, s, b)| TensorView::new(req.dtype.safetensors(), s.clone(), b).map(|v| (n.clone(), v)))
-        .collect::<Result<Vec<_>, _>>()?;
-    // The config and a SHA-256 of every tensor's bytes and of the config, so that a reader
-    // notices damage that the safetensors header cannot (see seg3d_model::WeightFile::verify_digests).
-    let metadata = BTreeMap::from([(CONFIG_METADATA_KEY.to_string(), config_json(&config))]);
-    let bytes = write_atomically(&req.output, views, metadata, &expected)?;
-
-    Ok(Summary {
-        input: req.input.clone(),
-        output: req.output.clone(),
-        format: ck.format,
-        preset,
-        detected,
-        config_source,
-        config,
-        tensors: expected.len(),
-        parameters,
-        dtype: req.dtype,
-        bytes,
-        state_dict_key: ck.state_dict_key,
-        dropped_entries: ck.other_entries,
-        dropped,
-        non_tensors: ck.non_tensors,
-        stripped_prefix,
-        renamed,
-        warnings,
-        elapsed: start.elapsed(),
-    })
+    Ok((encoded, parameters))
 }
 
 /// Serialises into a temporary file next to `output`, opens it again as a seg3d weights file

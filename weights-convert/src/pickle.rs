@@ -519,6 +519,9 @@ impl<'a> Machine<'a> {
         }
     }
 
+    // Long on purpose (issue 27): the VM's opcode dispatch, one `match` arm per
+    // opcode as in CPython's `pickle.py`; split up, the opcode table would be
+    // scattered over functions that each hold a few unrelated arms.
     fn run(&mut self) -> Result<Value> {
         loop {
             let at = self.pos;
