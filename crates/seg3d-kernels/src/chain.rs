@@ -9,6 +9,7 @@ use rayon::prelude::*;
 use crate::PackedConv2d;
 use crate::error::{KernelError, Result};
 use crate::gemm::{BLOCK_ROWS, BlockEpilogue, BlockOp};
+use crate::packed::PackedMatrix;
 use crate::spec_check::check_len;
 use crate::threading::block_size;
 
@@ -69,25 +70,7 @@ fn run_chain(
 ) -> Result<()> {
     let first = layers.first().ok_or(KernelError::Chain { layer: 0, reason: "a chain needs a layer".into() })?;
     let (machine, isa) = (first.conv.machine(), first.conv.isa());
-    let mut matrices = Vec::with_capacity(layers.len());
-    for (i, layer) in layers.iter().enumerate() {
-        matrices.push(layer.conv.rows_matrix()?);
-        if layer.conv.isa() != isa {
-            return Err(KernelError::Chain {
-                layer: i,
-                reason: format!("packed for {:?}, layer 0 for {isa:?}", layer.conv.isa()),
-            });
-        }
-        if i > 0 {
-            let (cin, prev) = (layer.conv.spec().in_channels, layers[i - 1].conv.spec().out_channels);
-            if cin != prev {
-                return Err(KernelError::Chain {
-                    layer: i,
-                    reason: format!("takes {cin} input channels but the layer before gives {prev}"),
-                });
-            }
-        }
-    }
+    let matrices = chain_matrices(layers)?;
     let expected = rows.checked_mul(out_width).ok_or(KernelError::SizeOverflow { what: "chain output" })?;
     check_len("output", out.len(), expected, || format!("[{rows}, {out_width}]"))?;
     if expected == 0 {
@@ -146,6 +129,32 @@ fn run_chain(
         finish(start, &last[..n * last_out], out_rows);
     });
     Ok(())
+}
+
+/// Each layer's rows matrix, after checking that the chain is one: every layer packed for
+/// the first one's ISA, each taking the channels the layer before gives.
+fn chain_matrices<'a>(layers: &'a [ChainLayer<'_>]) -> Result<Vec<&'a PackedMatrix>> {
+    let isa = layers[0].conv.isa();
+    let mut matrices = Vec::with_capacity(layers.len());
+    for (i, layer) in layers.iter().enumerate() {
+        matrices.push(layer.conv.rows_matrix()?);
+        if layer.conv.isa() != isa {
+            return Err(KernelError::Chain {
+                layer: i,
+                reason: format!("packed for {:?}, layer 0 for {isa:?}", layer.conv.isa()),
+            });
+        }
+        if i > 0 {
+            let (cin, prev) = (layer.conv.spec().in_channels, layers[i - 1].conv.spec().out_channels);
+            if cin != prev {
+                return Err(KernelError::Chain {
+                    layer: i,
+                    reason: format!("takes {cin} input channels but the layer before gives {prev}"),
+                });
+            }
+        }
+    }
+    Ok(matrices)
 }
 
 /// One task's buffers: its block of input rows, the two layer outputs it alternates between,

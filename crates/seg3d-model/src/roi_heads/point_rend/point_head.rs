@@ -330,16 +330,7 @@ impl StandardPointHead {
         if rows == 0 || (self.fcs.is_empty() && matches!(which, PointLogits::Own(_))) {
             return None;
         }
-        let mut convs = Vec::new();
-        let mut tables = Vec::new();
-        for (layer, projection, _) in self.layers(coarse) {
-            convs.push(layer.features.packed()?);
-            tables.push(match projection {
-                None => None,
-                Some(Projection::Host(table)) => Some(table),
-                Some(Projection::Device(_)) => return None,
-            });
-        }
+        let (convs, tables) = self.packed_layers(coarse)?;
         let taps = grid_taps(coords_host, d, coarse.side);
         let residuals: Vec<_> = tables
             .iter()
@@ -358,10 +349,7 @@ impl StandardPointHead {
             .collect();
         // With the projected fine map, the first fc is its taps there plus its epilogue, and the
         // chain starts at the second layer.
-        let projected = match (projected, &self.fine_projection) {
-            (Some(map), Some(fp)) if self.fcs.len() >= 2 && map.covers(fine_taps) => Some((map, fp)),
-            _ => None,
-        };
+        let projected = self.projected_start(projected, fine_taps);
         let first_coarse = chain[0].residual;
         if projected.is_some() {
             chain.remove(0);
@@ -370,9 +358,6 @@ impl StandardPointHead {
             Some((map, fp)) => projected_first_layer(map, fine_taps, &fp.bias, first_coarse, first, buf),
             None => window.apply_rows(fine_taps, first, buf),
         };
-        // The rows and the residuals are sized from the same taps; a mismatch is a bug in this
-        // wiring, as for the conv ops (`flex_conv.rs`).
-        let wiring = |e: seg3d_kernels::KernelError| panic!("point head on flex: {e} (a bug in the model's wiring)");
         match which {
             PointLogits::All => {
                 let k = self.classes;
@@ -408,6 +393,44 @@ impl StandardPointHead {
             }
         }
     }
+
+    /// Each layer's packed conv and host projection table; `None` where a layer is not packed
+    /// or a projection is on the device.
+    fn packed_layers<'a>(
+        &'a self,
+        coarse: &'a CoarseProjections,
+    ) -> Option<(Vec<&'a PackedConv2d>, Vec<Option<&'a HostWindow>>)> {
+        let mut convs = Vec::new();
+        let mut tables = Vec::new();
+        for (layer, projection, _) in self.layers(coarse) {
+            convs.push(layer.features.packed()?);
+            tables.push(match projection {
+                None => None,
+                Some(Projection::Host(table)) => Some(table),
+                Some(Projection::Device(_)) => return None,
+            });
+        }
+        Some((convs, tables))
+    }
+
+    /// The projected fine map and the fine projection, where the chain can start at the second
+    /// fc with them (two fcs or more, and the map covers the taps).
+    fn projected_start<'a>(
+        &'a self,
+        projected: Option<&'a HostWindow>,
+        fine_taps: &Taps,
+    ) -> Option<(&'a HostWindow, &'a FineProjection)> {
+        match (projected, &self.fine_projection) {
+            (Some(map), Some(fp)) if self.fcs.len() >= 2 && map.covers(fine_taps) => Some((map, fp)),
+            _ => None,
+        }
+    }
+}
+
+/// The rows and the residuals of the point head's chain are sized from the same taps; a
+/// mismatch is a bug in this wiring, as for the conv ops (`flex_conv.rs`).
+fn wiring<T>(e: seg3d_kernels::KernelError) -> T {
+    panic!("point head on flex: {e} (a bug in the model's wiring)")
 }
 
 /// Of point logits `[D, K, P]`, each detection's class `labels[d]`: `[D, 1, P]`.
