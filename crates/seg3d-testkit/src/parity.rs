@@ -279,35 +279,8 @@ pub fn proposals_match(
     let kept = rpn.select(ours);
     let (nms_thresh, post_nms_top_n) = (rpn.nms_thresh(), rpn.post_nms_top_n());
     let n = ours.boxes.len();
-    // The scores come from the objectness logits, a dense output of the RPN head like the FPN
-    // levels it reads, so the logits are held to the same criterion as every dense tensor
-    // ([`DENSE_TOL`] of the largest magnitude L): an error relative to each score alone would
-    // demand more of a logit near 0 than of the map it belongs to (seen: 5.2e-4 on a logit of
-    // 3.47 where L is about 10). A sigmoid moves by at most a quarter of its logit's change.
-    let logit = |s: f32| match kind {
-        ProposalScores::Logits => s.abs(),
-        ProposalScores::Probabilities => {
-            let p = s.clamp(f32::EPSILON, 1.0 - f32::EPSILON);
-            (p / (1.0 - p)).ln().abs()
-        }
-    };
-    let logit_scale = ours.scores.iter().chain(ref_scores).fold(1f32, |m, &s| m.max(logit(s)));
-    let tol = (DENSE_TOL as f32) * logit_scale * if kind == ProposalScores::Probabilities { 0.25 } else { 1.0 };
-    // Each reference proposal onto the nearest unused candidate (coordinates, then score).
-    let mut used = vec![false; n];
-    let mut mapped: Vec<Option<usize>> = Vec::with_capacity(ref_boxes.len());
-    for (r, s) in ref_boxes.iter().zip(ref_scores) {
-        let best = (0..n)
-            .filter(|&j| !used[j] && boxes_agree(ours.boxes[j], *r, scale) && (ours.scores[j] - s).abs() <= tol)
-            .min_by(|&a, &b| {
-                let key = |j: usize| (box_distance(ours.boxes[j], *r), (ours.scores[j] - s).abs());
-                key(a).partial_cmp(&key(b)).unwrap()
-            });
-        if let Some(j) = best {
-            used[j] = true;
-        }
-        mapped.push(best);
-    }
+    let tol = proposal_score_tolerance(ours, ref_scores, kind);
+    let mapped = map_onto_candidates(ours, ref_boxes, ref_scores, scale, tol);
     let pairs: Vec<(usize, usize)> = mapped.iter().enumerate().filter_map(|(r, m)| m.map(|j| (r, j))).collect();
     let box_error = pairs.iter().map(|&(r, j)| box_distance(ours.boxes[j], ref_boxes[r])).fold(0.0, f32::max);
     let score_error = pairs.iter().map(|&(r, j)| (ours.scores[j] - ref_scores[r]).abs()).fold(0.0, f32::max);
@@ -318,84 +291,11 @@ pub fn proposals_match(
     let e = 2.0 * box_error as f64 + 2.0 * offset_rounding as f64;
     let es = 2.0 * score_error;
 
-    // The k-th largest of a list moves by at most as much as its values do, so a level's cut in
-    // the reference is within `es` of ours: a reference proposal missing from our candidates
-    // scored at most our last taken + es, and one of ours the reference may have left out
-    // scores at most our last taken + 2 es.
-    let missing: Vec<usize> = (0..ref_boxes.len()).filter(|&r| mapped[r].is_none()).collect();
-    for &r in &missing {
-        let at_cut = ours.top_k_cut.iter().flatten().any(|c| ref_scores[r] <= c.last_taken + es);
-        let nearest = (0..n).min_by(|&a, &b| {
-            box_distance(ours.boxes[a], ref_boxes[r]).total_cmp(&box_distance(ours.boxes[b], ref_boxes[r]))
-        });
-        let near = nearest.map(|j| {
-            let owner = mapped.iter().position(|m| *m == Some(j));
-            format!(
-                "nearest candidate {j} {:?} score {} (level {}), taken by reference proposal {owner:?}",
-                ours.boxes[j], ours.scores[j], ours.levels[j]
-            )
-        });
-        assert!(
-            at_cut,
-            "{what}: reference proposal {r} {:?} (score {}) is not among our candidates and not at a top-k cut; {}",
-            ref_boxes[r],
-            ref_scores[r],
-            near.unwrap_or_default()
-        );
-    }
+    let check = NmsCheck { what, ours, ref_boxes, ref_scores, nms_thresh, e, es };
+    let missing = check.missing_at_cuts(&mapped);
     let kept_ref: Vec<usize> = pairs.iter().map(|&(_, j)| j).collect();
-    let in_ref = {
-        let mut v = vec![false; n];
-        kept_ref.iter().for_each(|&j| v[j] = true);
-        v
-    };
-    // Each score is within `es` of the reference's, so i may precede j there when si >= sj - 2 es.
-    let possibly_before = |si: f32, sj: f32| si >= sj - 2.0 * es;
-    let min_ref_score = ref_scores.iter().copied().fold(f32::INFINITY, f32::min);
-    let mut ambiguous_used = 0usize;
-    // Kept by the reference: never overlapped beyond the bound by another kept proposal.
-    for &j in &kept_ref {
-        for &i in &kept_ref {
-            if i != j && ours.levels[i] == ours.levels[j] {
-                let iou = nms_iou(ours.boxes[i], ours.boxes[j]) as f64;
-                let bound = iou_error_bound(ours.boxes[i], ours.boxes[j], e);
-                assert!(
-                    iou - bound <= nms_thresh,
-                    "{what}: the reference keeps candidates {i} and {j} although they overlap by {iou:.6} \
-                     (threshold {nms_thresh}, error bound {bound:.2e})"
-                );
-            }
-        }
-    }
-    // Dropped by the reference: possibly suppressed by a kept one, or possibly never a candidate.
-    for j in (0..n).filter(|&j| !in_ref[j]) {
-        let sj = ours.scores[j];
-        let suppressor = kept_ref
-            .iter()
-            .map(|&i| (ours.boxes[i], ours.scores[i], Some(ours.levels[i])))
-            .chain(missing.iter().map(|&r| (ref_boxes[r], ref_scores[r], None)))
-            .find(|&(b, s, level)| {
-                level.is_none_or(|l| l == ours.levels[j])
-                    && possibly_before(s, sj)
-                    && nms_iou(b, ours.boxes[j]) as f64 + iou_error_bound(b, ours.boxes[j], e) > nms_thresh
-            });
-        if let Some((b, _, _)) = suppressor {
-            let iou = nms_iou(b, ours.boxes[j]) as f64;
-            if iou <= nms_thresh {
-                ambiguous_used += 1;
-            }
-            continue;
-        }
-        let at_cut = ours.top_k_cut[ours.levels[j]].is_some_and(|c| sj <= c.last_taken + 2.0 * es);
-        let at_cap = ref_boxes.len() == post_nms_top_n && sj <= min_ref_score + es;
-        assert!(
-            at_cut || at_cap,
-            "{what}: candidate {j} {:?} (score {sj}, level {}) was dropped by the reference, but no kept \
-             reference proposal can have suppressed it and it is neither at the top-k cut nor at the cap",
-            ours.boxes[j],
-            ours.levels[j]
-        );
-    }
+    check.assert_kept_apart(&kept_ref);
+    let ambiguous_used = check.explain_dropped(&kept_ref, &missing, post_nms_top_n);
     let ours_kept: std::collections::BTreeSet<usize> = kept.iter().copied().collect();
     let theirs: std::collections::BTreeSet<usize> = kept_ref.iter().copied().collect();
     let explained = ours_kept.symmetric_difference(&theirs).count() + missing.len();
@@ -412,6 +312,162 @@ pub fn proposals_match(
         "{what}: matched proposals differ by {box_error} px / score {score_error}"
     );
     ProposalComparison { matched, explained, box_error, score_error }
+}
+
+/// The score tolerance of [`proposals_match`].
+fn proposal_score_tolerance(ours: &RpnCandidates, ref_scores: &[f32], kind: ProposalScores) -> f32 {
+    // The scores come from the objectness logits, a dense output of the RPN head like the FPN
+    // levels it reads, so the logits are held to the same criterion as every dense tensor
+    // ([`DENSE_TOL`] of the largest magnitude L): an error relative to each score alone would
+    // demand more of a logit near 0 than of the map it belongs to (seen: 5.2e-4 on a logit of
+    // 3.47 where L is about 10). A sigmoid moves by at most a quarter of its logit's change.
+    let logit = |s: f32| match kind {
+        ProposalScores::Logits => s.abs(),
+        ProposalScores::Probabilities => {
+            let p = s.clamp(f32::EPSILON, 1.0 - f32::EPSILON);
+            (p / (1.0 - p)).ln().abs()
+        }
+    };
+    let logit_scale = ours.scores.iter().chain(ref_scores).fold(1f32, |m, &s| m.max(logit(s)));
+    (DENSE_TOL as f32) * logit_scale * if kind == ProposalScores::Probabilities { 0.25 } else { 1.0 }
+}
+
+/// For each reference proposal, the candidate of `ours` it is.
+fn map_onto_candidates(
+    ours: &RpnCandidates,
+    ref_boxes: &[[f32; 4]],
+    ref_scores: &[f32],
+    scale: f32,
+    tol: f32,
+) -> Vec<Option<usize>> {
+    let n = ours.boxes.len();
+    // Each reference proposal onto the nearest unused candidate (coordinates, then score).
+    let mut used = vec![false; n];
+    let mut mapped: Vec<Option<usize>> = Vec::with_capacity(ref_boxes.len());
+    for (r, s) in ref_boxes.iter().zip(ref_scores) {
+        let best = (0..n)
+            .filter(|&j| !used[j] && boxes_agree(ours.boxes[j], *r, scale) && (ours.scores[j] - s).abs() <= tol)
+            .min_by(|&a, &b| {
+                let key = |j: usize| (box_distance(ours.boxes[j], *r), (ours.scores[j] - s).abs());
+                key(a).partial_cmp(&key(b)).unwrap()
+            });
+        if let Some(j) = best {
+            used[j] = true;
+        }
+        mapped.push(best);
+    }
+    mapped
+}
+
+/// The NMS conditions of [`proposals_match`], checked on our candidates: the reference's
+/// proposals, the IoU threshold, and the measured coordinate (`e`) and score (`es`) errors.
+struct NmsCheck<'a> {
+    what: &'a str,
+    ours: &'a RpnCandidates,
+    ref_boxes: &'a [[f32; 4]],
+    ref_scores: &'a [f32],
+    nms_thresh: f64,
+    e: f64,
+    es: f32,
+}
+
+impl NmsCheck<'_> {
+    /// The reference proposals that are not among our candidates (`mapped` is `None`); each
+    /// must be at a top-k cut.
+    fn missing_at_cuts(&self, mapped: &[Option<usize>]) -> Vec<usize> {
+        let NmsCheck { what, ours, ref_boxes, ref_scores, es, .. } = *self;
+        let n = ours.boxes.len();
+        // The k-th largest of a list moves by at most as much as its values do, so a level's cut in
+        // the reference is within `es` of ours: a reference proposal missing from our candidates
+        // scored at most our last taken + es, and one of ours the reference may have left out
+        // scores at most our last taken + 2 es.
+        let missing: Vec<usize> = (0..ref_boxes.len()).filter(|&r| mapped[r].is_none()).collect();
+        for &r in &missing {
+            let at_cut = ours.top_k_cut.iter().flatten().any(|c| ref_scores[r] <= c.last_taken + es);
+            let nearest = (0..n).min_by(|&a, &b| {
+                box_distance(ours.boxes[a], ref_boxes[r]).total_cmp(&box_distance(ours.boxes[b], ref_boxes[r]))
+            });
+            let near = nearest.map(|j| {
+                let owner = mapped.iter().position(|m| *m == Some(j));
+                format!(
+                    "nearest candidate {j} {:?} score {} (level {}), taken by reference proposal {owner:?}",
+                    ours.boxes[j], ours.scores[j], ours.levels[j]
+                )
+            });
+            assert!(
+                at_cut,
+                "{what}: reference proposal {r} {:?} (score {}) is not among our candidates and not at a top-k cut; {}",
+                ref_boxes[r],
+                ref_scores[r],
+                near.unwrap_or_default()
+            );
+        }
+        missing
+    }
+
+    /// Kept by the reference (`kept_ref`, our indices): never overlapped beyond the bound by
+    /// another kept proposal.
+    fn assert_kept_apart(&self, kept_ref: &[usize]) {
+        let NmsCheck { what, ours, nms_thresh, e, .. } = *self;
+        for &j in kept_ref {
+            for &i in kept_ref {
+                if i != j && ours.levels[i] == ours.levels[j] {
+                    let iou = nms_iou(ours.boxes[i], ours.boxes[j]) as f64;
+                    let bound = iou_error_bound(ours.boxes[i], ours.boxes[j], e);
+                    assert!(
+                        iou - bound <= nms_thresh,
+                        "{what}: the reference keeps candidates {i} and {j} although they overlap by {iou:.6} \
+                         (threshold {nms_thresh}, error bound {bound:.2e})"
+                    );
+                }
+            }
+        }
+    }
+
+    /// Dropped by the reference: possibly suppressed by a kept one, or possibly never a
+    /// candidate. How many were suppressed only within the IoU bound.
+    fn explain_dropped(&self, kept_ref: &[usize], missing: &[usize], post_nms_top_n: usize) -> usize {
+        let NmsCheck { what, ours, ref_boxes, ref_scores, nms_thresh, e, es } = *self;
+        let n = ours.boxes.len();
+        let in_ref = {
+            let mut v = vec![false; n];
+            kept_ref.iter().for_each(|&j| v[j] = true);
+            v
+        };
+        // Each score is within `es` of the reference's, so i may precede j there when si >= sj - 2 es.
+        let possibly_before = |si: f32, sj: f32| si >= sj - 2.0 * es;
+        let min_ref_score = ref_scores.iter().copied().fold(f32::INFINITY, f32::min);
+        let mut ambiguous_used = 0usize;
+        for j in (0..n).filter(|&j| !in_ref[j]) {
+            let sj = ours.scores[j];
+            let suppressor = kept_ref
+                .iter()
+                .map(|&i| (ours.boxes[i], ours.scores[i], Some(ours.levels[i])))
+                .chain(missing.iter().map(|&r| (ref_boxes[r], ref_scores[r], None)))
+                .find(|&(b, s, level)| {
+                    level.is_none_or(|l| l == ours.levels[j])
+                        && possibly_before(s, sj)
+                        && nms_iou(b, ours.boxes[j]) as f64 + iou_error_bound(b, ours.boxes[j], e) > nms_thresh
+                });
+            if let Some((b, _, _)) = suppressor {
+                let iou = nms_iou(b, ours.boxes[j]) as f64;
+                if iou <= nms_thresh {
+                    ambiguous_used += 1;
+                }
+                continue;
+            }
+            let at_cut = ours.top_k_cut[ours.levels[j]].is_some_and(|c| sj <= c.last_taken + 2.0 * es);
+            let at_cap = ref_boxes.len() == post_nms_top_n && sj <= min_ref_score + es;
+            assert!(
+                at_cut || at_cap,
+                "{what}: candidate {j} {:?} (score {sj}, level {}) was dropped by the reference, but no kept \
+                 reference proposal can have suppressed it and it is neither at the top-k cut nor at the cap",
+                ours.boxes[j],
+                ours.levels[j]
+            );
+        }
+        ambiguous_used
+    }
 }
 
 /// The pyramid levels with every value x of level i moved by seeded uniform noise of at most
