@@ -14,15 +14,15 @@
 
 mod support;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Parser;
 use seg3d::Backend;
 use seg3d::pipeline::{ModelOptions, load_model};
-use seg3d_model::ModelConfig;
+use seg3d_model::{Detection, MaskRcnn, ModelConfig};
 use serde_json::json;
-use support::{STAGES, median, read_frame, stage_pass};
+use support::{Frame, STAGES, median, read_frame, stage_pass};
 
 #[derive(Parser, Debug)]
 #[command(about = "Stage-by-stage timing of seg3d's detector")]
@@ -114,13 +114,37 @@ fn main() {
     });
     let load_ms = t0.elapsed().as_secs_f64() * 1e3;
 
+    let timings = time_passes(&model, &frame, &args);
+    let threads = std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let rss = print_report(&args, &frame, &timings, threads, load_ms);
+    if let Some(path) = &args.json {
+        let report = Report { weights: &weights, frame: &frame, timings: &timings, threads, load_ms, rss };
+        write_json(path, &args, &report);
+    }
+}
+
+/// What the timed passes measured.
+struct Timings {
+    /// Milliseconds of each of [`STAGES`] in each run.
+    per_stage: Vec<Vec<f64>>,
+    /// Milliseconds of each run through `detect`.
+    end_to_end: Vec<f64>,
+    /// The last stage-by-stage pass's detections.
+    detections: Vec<Detection>,
+}
+
+/// `args.warmup` untimed passes, then `args.runs` stage by stage and as many end to end.
+fn time_passes(model: &MaskRcnn, frame: &Frame, args: &Args) -> Timings {
     for _ in 0..args.warmup {
-        stage_pass(&model, &frame);
+        stage_pass(model, frame);
     }
     let mut per_stage: Vec<Vec<f64>> = vec![Vec::with_capacity(args.runs); STAGES.len()];
     let mut detections = Vec::new();
     for _ in 0..args.runs {
-        let pass = stage_pass(&model, &frame);
+        let pass = stage_pass(model, frame);
         for (i, (name, ms)) in pass.stages.iter().enumerate() {
             debug_assert_eq!(*name, STAGES[i]);
             per_stage[i].push(*ms);
@@ -135,11 +159,12 @@ fn main() {
         end_to_end.push(t.elapsed().as_secs_f64() * 1e3);
         assert_eq!(d.len(), detections.len(), "detect() and the stage-by-stage pass disagree on the detections");
     }
-    let threads = std::env::var("RAYON_NUM_THREADS")
-        .ok()
-        .and_then(|v| v.parse::<usize>().ok())
-        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    Timings { per_stage, end_to_end, detections }
+}
 
+/// Prints the medians; the peak RSS, which it also prints.
+fn print_report(args: &Args, frame: &Frame, timings: &Timings, threads: usize, load_ms: f64) -> u64 {
+    let Timings { per_stage, end_to_end, detections } = timings;
     println!(
         "seg3d {} on {} ({}x{}), {} detections, {} threads, load {:.0} ms",
         args.backend,
@@ -154,37 +179,51 @@ fn main() {
     for (i, name) in STAGES.iter().enumerate() {
         println!("{:<16} {:>12.1}", name, median(&per_stage[i]));
     }
-    println!("{:<16} {:>12.1}", "end to end", median(&end_to_end));
+    println!("{:<16} {:>12.1}", "end to end", median(end_to_end));
     let rss = peak_rss_kb();
     println!("peak RSS {:.0} MB", rss as f64 / 1024.0);
+    rss
+}
 
-    if let Some(path) = &args.json {
-        let stages: serde_json::Map<String, serde_json::Value> =
-            STAGES.iter().zip(&per_stage).map(|(n, v)| (n.to_string(), json!(v))).collect();
-        let mut stages = stages;
-        // The peers report backbone and FPN together as well.
-        let sum: Vec<f64> = per_stage[1].iter().zip(&per_stage[2]).map(|(a, b)| a + b).collect();
-        stages.insert("backbone_fpn".into(), json!(sum));
-        let dets: Vec<_> = detections
-            .iter()
-            .map(|d| json!({"box": d.bbox, "score": d.score, "label": d.label, "class": d.class_name}))
-            .collect();
-        let record = json!({
-            "backend": args.backend.name(),
-            "threads": threads,
-            "weights": weights.display().to_string(),
-            "image": frame.source,
-            "load_ms": load_ms,
-            "runs": args.runs,
-            "stages_ms": stages,
-            "end_to_end_ms": end_to_end,
-            "detections": dets,
-            "peak_rss_kb": rss,
-        });
-        let text = serde_json::to_string_pretty(&record).expect("json");
-        std::fs::write(path, text).unwrap_or_else(|e| {
-            eprintln!("cannot write {}: {e}", path.display());
-            std::process::exit(1);
-        });
-    }
+/// Everything `--json` records besides the arguments.
+struct Report<'a> {
+    weights: &'a Path,
+    frame: &'a Frame,
+    timings: &'a Timings,
+    threads: usize,
+    load_ms: f64,
+    rss: u64,
+}
+
+/// Writes the `--json` record to `path`.
+fn write_json(path: &Path, args: &Args, report: &Report<'_>) {
+    let Report { weights, frame, timings, threads, load_ms, rss } = *report;
+    let Timings { per_stage, end_to_end, detections } = timings;
+    let stages: serde_json::Map<String, serde_json::Value> =
+        STAGES.iter().zip(per_stage).map(|(n, v)| (n.to_string(), json!(v))).collect();
+    let mut stages = stages;
+    // The peers report backbone and FPN together as well.
+    let sum: Vec<f64> = per_stage[1].iter().zip(&per_stage[2]).map(|(a, b)| a + b).collect();
+    stages.insert("backbone_fpn".into(), json!(sum));
+    let dets: Vec<_> = detections
+        .iter()
+        .map(|d| json!({"box": d.bbox, "score": d.score, "label": d.label, "class": d.class_name}))
+        .collect();
+    let record = json!({
+        "backend": args.backend.name(),
+        "threads": threads,
+        "weights": weights.display().to_string(),
+        "image": frame.source,
+        "load_ms": load_ms,
+        "runs": args.runs,
+        "stages_ms": stages,
+        "end_to_end_ms": end_to_end,
+        "detections": dets,
+        "peak_rss_kb": rss,
+    });
+    let text = serde_json::to_string_pretty(&record).expect("json");
+    std::fs::write(path, text).unwrap_or_else(|e| {
+        eprintln!("cannot write {}: {e}", path.display());
+        std::process::exit(1);
+    });
 }

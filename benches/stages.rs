@@ -38,6 +38,9 @@ fn fixed_detections(model: &MaskRcnn, proposals: &[[f32; 4]], n: usize) -> Vec<R
         .collect()
 }
 
+// Long on purpose (issue 27): one walk down the pipeline, each stage timed on the output the
+// stage before gave (kept for the next); split up, every function would take and return the
+// whole chain of intermediate values.
 fn bench(c: &mut Criterion) {
     seg3d::allocator::tune_for_inference(); // as the seg3d binary does
     let device = Device::flex();
