@@ -29,6 +29,9 @@ fn stages(model_name: &str, input: &str) {
     stages_on(model_name, input, "flex");
 }
 
+// Long on purpose (issue 27): one walk through the model, stage by stage, each stage fed the
+// previous one's output and compared with torchvision's there before the next; split up, the
+// story of where a difference first appears would be spread over functions.
 fn stages_on(model_name: &str, input: &str, backend: &str) {
     let (w, h, pixels) = image_for(input);
     eprintln!("== stage by stage on {backend}");

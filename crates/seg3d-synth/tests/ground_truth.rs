@@ -205,6 +205,9 @@ fn extent_along(m: &Measurements, k: usize) -> f64 {
 const SIZE: u32 = 961;
 const F: f64 = 4000.0;
 
+// Long on purpose (issue 27): one end-to-end story per object, step by step: render it at a
+// known distance, lift its true mask, and hold each measured extent to the true one, each
+// bound derived in a comment beside its check.
 #[test]
 fn lifting_the_true_masks_gives_the_true_sizes_within_1_mm() {
     let tmp = tempfile::tempdir().unwrap();

@@ -244,6 +244,9 @@ fn check_objects(
     shown
 }
 
+// Long on purpose (issue 27): one browser session, step by step, each step on the page the
+// previous one left (1. load, 2. show, 3. untick, 4. pick, 5. labels); split up, that order
+// would be hidden.
 #[test]
 fn viewer_loads_shows_toggles_and_picks_in_headless_chromium() {
     let Some(bin) = browser::chromium("viewer_loads_shows_toggles_and_picks_in_headless_chromium") else {
