@@ -180,6 +180,8 @@ fn detect_writes_json_and_overlay() {
     assert_eq!(png_size(&out.join("overlay.png")), (320, 240));
 }
 
+// Long on purpose (issue 27): the same instances given as a label image and as mask files, run
+// and compared in turn; split up, the comparison would need both runs passed around.
 #[test]
 fn lift_takes_a_label_image_or_mask_files() {
     let tmp = tempfile::tempdir().unwrap();

@@ -69,6 +69,9 @@ fn labels(path: &Path) -> (u32, u32, Vec<u16>) {
     (img.width(), img.height(), img.to_luma16().into_raw())
 }
 
+// Long on purpose (issue 27): one run of the binary over several frames, then each of its
+// outputs read back in turn (masks, scene, boxes, the results file eval reads); split up, every
+// part would rerun the model or pass the whole folder around.
 #[test]
 fn run_on_several_frames_writes_masks_scene_boxes_and_one_results_file_that_eval_reads() {
     let tmp = tempfile::tempdir().unwrap();
@@ -239,6 +242,8 @@ fn points(path: &Path) -> Vec<[f64; 3]> {
     read_ply(path).1.iter().map(|r| [r[0], r[1], r[2]]).collect()
 }
 
+// Long on purpose (issue 27): one run in the world and robot frames checked output by output
+// against the camera frame's, then the bad pose files, each against the same inputs.
 #[test]
 fn poses_and_extrinsics_write_world_and_robot_frames_and_bad_pose_files_fail_clearly() {
     let tmp = tempfile::tempdir().unwrap();

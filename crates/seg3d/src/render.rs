@@ -174,60 +174,98 @@ pub fn oblique_view(frame: &LiftedFrame, width: u32, height: u32) -> RgbImage {
     if n == 0 {
         return img;
     }
-    let mut c = [0.0f64; 3];
-    for l in &layers {
-        for p in l.0 {
-            for k in 0..3 {
-                c[k] += p[k] as f64;
+    let rot = ObliqueRotation::about_centroid(&layers, n);
+    let fit = ViewFit::of(&layers, &rot, n, width, height);
+    splat(&mut img, &layers, &rot, &fit, frame.camera.fx);
+    img
+}
+
+/// The view's turn about the points' centroid: 35 degrees about the vertical, then 25 down.
+struct ObliqueRotation {
+    c: [f64; 3],
+    yaw: f64,
+    pitch: f64,
+}
+
+impl ObliqueRotation {
+    fn about_centroid(layers: &[Layer<'_>], n: usize) -> ObliqueRotation {
+        let mut c = [0.0f64; 3];
+        for l in layers {
+            for p in l.0 {
+                for k in 0..3 {
+                    c[k] += p[k] as f64;
+                }
             }
         }
+        let c = c.map(|v| v / n as f64);
+        ObliqueRotation { c, yaw: 35f64.to_radians(), pitch: 25f64.to_radians() }
     }
-    let c = c.map(|v| v / n as f64);
-    let (yaw, pitch) = (35f64.to_radians(), 25f64.to_radians());
-    // Camera frame: x right, y down, z forward. Turn about y, then tilt about x.
-    let rot = |p: &[f32; 3]| -> [f64; 3] {
+
+    /// Camera frame: x right, y down, z forward. Turn about y, then tilt about x.
+    fn apply(&self, p: &[f32; 3]) -> [f64; 3] {
+        let (c, yaw, pitch) = (self.c, self.yaw, self.pitch);
         let (x, y, z) = (p[0] as f64 - c[0], p[1] as f64 - c[1], p[2] as f64 - c[2]);
         let (x1, z1) = (x * yaw.cos() - z * yaw.sin(), x * yaw.sin() + z * yaw.cos());
         let (y2, z2) = (y * pitch.cos() - z1 * pitch.sin(), y * pitch.sin() + z1 * pitch.cos());
         [x1, y2, z2]
-    };
-    // Fit the 4th-96th percentile of the projected object points, widened by half their span
-    // on each side so that the table around them shows (all points when there are no objects),
-    // so that a few far outliers (depth noise, a window) do not shrink the scene to a corner and
-    // the objects fill the picture.
-    let objects: usize = layers[1..].iter().map(|l| l.0.len()).sum();
-    let fitted = if objects > 0 { &layers[1..] } else { &layers[..] };
-    let (mut xs, mut ys) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    for l in fitted {
-        for p in l.0 {
-            let q = rot(p);
-            xs.push(q[0]);
-            ys.push(q[1]);
-        }
     }
-    let quantile = |v: &mut Vec<f64>, f: f64| {
-        let k = ((v.len() - 1) as f64 * f).round() as usize;
-        *v.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
-    };
-    let (mut lo, mut hi) =
-        ([quantile(&mut xs, 0.04), quantile(&mut ys, 0.04)], [quantile(&mut xs, 0.96), quantile(&mut ys, 0.96)]);
-    if objects > 0 {
-        for k in 0..2 {
-            let span = (hi[k] - lo[k]).max(0.05);
-            lo[k] -= 0.5 * span;
-            hi[k] += 0.5 * span;
+}
+
+/// Where a turned point lands in the image: `s` px per metre from `lo`, offset by `(ox, oy)`.
+#[derive(Clone, Copy)]
+struct ViewFit {
+    lo: [f64; 2],
+    s: f64,
+    ox: f64,
+    oy: f64,
+}
+
+impl ViewFit {
+    /// Fits the 4th-96th percentile of the projected object points, widened by half their span
+    /// on each side so that the table around them shows (all points when there are no objects),
+    /// so that a few far outliers (depth noise, a window) do not shrink the scene to a corner and
+    /// the objects fill the picture.
+    fn of(layers: &[Layer<'_>], rot: &ObliqueRotation, n: usize, width: u32, height: u32) -> ViewFit {
+        let objects: usize = layers[1..].iter().map(|l| l.0.len()).sum();
+        let fitted = if objects > 0 { &layers[1..] } else { layers };
+        let (mut xs, mut ys) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for l in fitted {
+            for p in l.0 {
+                let q = rot.apply(p);
+                xs.push(q[0]);
+                ys.push(q[1]);
+            }
         }
+        let quantile = |v: &mut Vec<f64>, f: f64| {
+            let k = ((v.len() - 1) as f64 * f).round() as usize;
+            *v.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
+        };
+        let (mut lo, mut hi) =
+            ([quantile(&mut xs, 0.04), quantile(&mut ys, 0.04)], [quantile(&mut xs, 0.96), quantile(&mut ys, 0.96)]);
+        if objects > 0 {
+            for k in 0..2 {
+                let span = (hi[k] - lo[k]).max(0.05);
+                lo[k] -= 0.5 * span;
+                hi[k] += 0.5 * span;
+            }
+        }
+        let margin = 0.05;
+        let s = ((width as f64 * (1.0 - 2.0 * margin)) / (hi[0] - lo[0]).max(1e-6))
+            .min((height as f64 * (1.0 - 2.0 * margin)) / (hi[1] - lo[1]).max(1e-6));
+        let ox = (width as f64 - s * (hi[0] - lo[0])) / 2.0;
+        let oy = (height as f64 - s * (hi[1] - lo[1])) / 2.0;
+        ViewFit { lo, s, ox, oy }
     }
-    let margin = 0.05;
-    let s = ((width as f64 * (1.0 - 2.0 * margin)) / (hi[0] - lo[0]).max(1e-6))
-        .min((height as f64 * (1.0 - 2.0 * margin)) / (hi[1] - lo[1]).max(1e-6));
-    let ox = (width as f64 - s * (hi[0] - lo[0])) / 2.0;
-    let oy = (height as f64 - s * (hi[1] - lo[1])) / 2.0;
-    let (w, h) = (width as usize, height as usize);
+}
+
+/// Draws every point as a square splat, nearest first, objects in their tint.
+fn splat(img: &mut RgbImage, layers: &[Layer<'_>], rot: &ObliqueRotation, fit: &ViewFit, fx: f64) {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let ViewFit { lo, s, ox, oy } = *fit;
     let mut zbuf = vec![f64::INFINITY; w * h];
-    for (pts, cols, tint) in &layers {
+    for (pts, cols, tint) in layers {
         for (j, p) in pts.iter().enumerate() {
-            let q = rot(p);
+            let q = rot.apply(p);
             let u = (ox + s * (q[0] - lo[0])) as i64;
             let v = (oy + s * (q[1] - lo[1])) as i64;
             let base = cols.map(|c| c[j]).unwrap_or([200, 200, 200]);
@@ -242,7 +280,7 @@ pub fn oblique_view(frame: &LiftedFrame, width: u32, height: u32) -> RgbImage {
             // A square splat as wide as the point's pixel footprint at this magnification
             // (`s` px per metre, a pixel `z / fx` metres wide) so that surfaces close up;
             // objects' one pixel wider on each side so that their outline reads at a glance.
-            let footprint = s * p[2].max(0.0) as f64 / frame.camera.fx;
+            let footprint = s * p[2].max(0.0) as f64 / fx;
             let r = ((0.6 * footprint).ceil() as i64).clamp(1, 6) + i64::from(tint.is_some());
             // Objects win over background points up to 2 cm behind them.
             let depth = if tint.is_some() { q[2] - 0.02 } else { q[2] };
@@ -259,5 +297,4 @@ pub fn oblique_view(frame: &LiftedFrame, width: u32, height: u32) -> RgbImage {
             }
         }
     }
-    img
 }
