@@ -17,7 +17,7 @@
 
 use std::sync::OnceLock;
 
-use crate::masks::{Mask, mask_iou};
+use crate::masks::{CroppedMask, mask_iou};
 
 /// The reference's `dilation_ratio`: the boundary width as a fraction of the image diagonal.
 pub const DILATION_RATIO: f64 = 0.02;
@@ -33,14 +33,14 @@ pub fn dilation_px(width: u32, height: u32, dilation_ratio: f64) -> u32 {
 /// The pixels of `mask` whose `(2d + 1) x (2d + 1)` square (chessboard radius `d`) lies wholly
 /// inside the mask, pixels outside the image counting as outside the mask: `d` erosions with a
 /// 3x3 square of ones, with a zero border.
-pub fn erode(mask: &Mask, d: u32) -> Mask {
+pub fn erode(mask: &CroppedMask, d: u32) -> CroppedMask {
     let [x0, y0, x1, y1] = mask.rect;
     let (w, h) = ((x1 - x0) as usize, (y1 - y0) as usize);
     let bits: Vec<bool> = (y0..y1).flat_map(|y| (x0..x1).map(move |x| (x, y))).map(|(x, y)| mask.get(x, y)).collect();
     // Outside the mask's rectangle the mask is empty, so the erosion stays inside it too.
     let rows = erode_lines(&bits, w, h, 1, w, d as usize);
     let eroded = erode_lines(&rows, h, w, w, 1, d as usize);
-    Mask::from_window(mask.width, mask.height, [x0, y0, w as u32, h as u32], &eroded)
+    CroppedMask::from_window(mask.width, mask.height, [x0, y0, w as u32, h as u32], &eroded)
 }
 
 /// One pass of the square erosion along lines of `len` values `step` apart, `lines` lines
@@ -66,19 +66,19 @@ fn erode_lines(bits: &[bool], len: usize, lines: usize, step: usize, stride: usi
 
 /// The boundary of `mask` as `mask_to_boundary(mask, dilation_ratio)` gives it: the mask
 /// minus its erosion by [`dilation_px`] of the image's size.
-pub fn mask_to_boundary(mask: &Mask, dilation_ratio: f64) -> Mask {
+pub fn mask_to_boundary(mask: &CroppedMask, dilation_ratio: f64) -> CroppedMask {
     let eroded = erode(mask, dilation_px(mask.width, mask.height, dilation_ratio));
     let [x0, y0, x1, y1] = mask.rect;
     let bits: Vec<bool> = (y0..y1)
         .flat_map(|y| (x0..x1).map(move |x| (x, y)))
         .map(|(x, y)| mask.get(x, y) && !eroded.get(x, y))
         .collect();
-    Mask::from_window(mask.width, mask.height, [x0, y0, x1 - x0, y1 - y0], &bits)
+    CroppedMask::from_window(mask.width, mask.height, [x0, y0, x1 - x0, y1 - y0], &bits)
 }
 
 /// Boundary IoU of two masks of the same image: the IoU of their boundaries at
 /// `dilation_ratio` (0 when both boundaries are empty).
-pub fn boundary_iou(g: &Mask, p: &Mask, dilation_ratio: f64) -> f64 {
+pub fn boundary_iou(g: &CroppedMask, p: &CroppedMask, dilation_ratio: f64) -> f64 {
     assert_eq!((g.width, g.height), (p.width, p.height), "masks of one image");
     mask_iou(&mask_to_boundary(g, dilation_ratio), &mask_to_boundary(p, dilation_ratio))
 }
@@ -88,7 +88,7 @@ pub fn boundary_iou(g: &Mask, p: &Mask, dilation_ratio: f64) -> f64 {
 #[derive(Clone, Debug)]
 pub struct BoundaryCache {
     dilation_ratio: f64,
-    boundary: OnceLock<Mask>,
+    boundary: OnceLock<CroppedMask>,
 }
 
 impl Default for BoundaryCache {
@@ -99,7 +99,7 @@ impl Default for BoundaryCache {
 
 impl BoundaryCache {
     /// The boundary of `mask` (always the same mask for one cache).
-    pub fn get(&self, mask: &Mask) -> &Mask {
+    pub fn get(&self, mask: &CroppedMask) -> &CroppedMask {
         self.boundary.get_or_init(|| mask_to_boundary(mask, self.dilation_ratio))
     }
 
@@ -114,13 +114,13 @@ impl BoundaryCache {
 mod tests {
     use super::*;
 
-    fn square(w: u32, h: u32, x0: u32, y0: u32, side: u32) -> Mask {
-        Mask::from_fn(w, h, |x, y| (x0..x0 + side).contains(&x) && (y0..y0 + side).contains(&y))
+    fn square(w: u32, h: u32, x0: u32, y0: u32, side: u32) -> CroppedMask {
+        CroppedMask::from_fn(w, h, |x, y| (x0..x0 + side).contains(&x) && (y0..y0 + side).contains(&y))
     }
 
     /// The reference erosion written out naively: `d` times a 3x3 minimum over the image padded
     /// with one zero pixel (pixels beyond the padding count as set, as OpenCV's border does).
-    fn naive_boundary(mask: &Mask, d: u32) -> Vec<bool> {
+    fn naive_boundary(mask: &CroppedMask, d: u32) -> Vec<bool> {
         let (w, h) = (mask.width as i64 + 2, mask.height as i64 + 2);
         let mut img: Vec<bool> = (0..h)
             .flat_map(|y| (0..w).map(move |x| (x, y)))
@@ -181,7 +181,7 @@ mod tests {
     #[test]
     fn the_image_border_counts_as_boundary() {
         // The whole 20x20 image: the 1 px padding makes its outer ring boundary, 400 - 324.
-        let all = Mask::from_fn(20, 20, |_, _| true);
+        let all = CroppedMask::from_fn(20, 20, |_, _| true);
         assert_eq!(mask_to_boundary(&all, DILATION_RATIO).area(), 400 - 18 * 18);
         // A 10x10 square in the top-left corner: its ring, including the rows on the border.
         let corner = square(20, 20, 0, 0, 10);
@@ -197,7 +197,7 @@ mod tests {
         // x = 5, 14 and x = 6, 15, disjoint. Boundary IoU 18 / (36 + 36 - 18) = 1/3, while the
         // mask IoU is 90 / 110.
         let a = square(20, 20, 5, 5, 10);
-        let b = Mask::from_fn(20, 20, |x, y| (6..16).contains(&x) && (5..15).contains(&y));
+        let b = CroppedMask::from_fn(20, 20, |x, y| (6..16).contains(&x) && (5..15).contains(&y));
         assert!((boundary_iou(&a, &b, DILATION_RATIO) - 1.0 / 3.0).abs() < 1e-15);
         assert!((mask_iou(&a, &b) - 9.0 / 11.0).abs() < 1e-15);
         // Shifted by (1, 1): the rings meet inside [6, 15)² where ring A is x = 14 or y = 14
@@ -212,7 +212,7 @@ mod tests {
         assert_eq!(boundary_iou(&a, &a.clone(), DILATION_RATIO), 1.0);
         let far = square(320, 240, 200, 100, 50);
         assert_eq!(boundary_iou(&a, &far, DILATION_RATIO), 0.0);
-        let empty = Mask::from_fn(320, 240, |_, _| false);
+        let empty = CroppedMask::from_fn(320, 240, |_, _| false);
         assert_eq!(mask_to_boundary(&empty, DILATION_RATIO).area(), 0);
         assert_eq!(boundary_iou(&empty, &empty, DILATION_RATIO), 0.0);
         assert_eq!(boundary_iou(&a, &empty, DILATION_RATIO), 0.0);
@@ -222,12 +222,12 @@ mod tests {
     fn square_erosion_equals_repeated_3x3_erosion_with_a_zero_border() {
         // Irregular shapes with holes, touching the border, at several d.
         let shapes = [
-            Mask::from_fn(37, 23, |x, y| (x * 7 + y * 3) % 11 < 8 && (x + 2 * y) % 13 != 0),
-            Mask::from_fn(37, 23, |x, y| {
+            CroppedMask::from_fn(37, 23, |x, y| (x * 7 + y * 3) % 11 < 8 && (x + 2 * y) % 13 != 0),
+            CroppedMask::from_fn(37, 23, |x, y| {
                 let (dx, dy) = (x as i64 - 18, y as i64 - 11);
                 dx * dx + 2 * dy * dy < 200 && !(dx.abs() < 3 && dy.abs() < 2)
             }),
-            Mask::from_fn(37, 23, |x, y| x < 30 && y > 2),
+            CroppedMask::from_fn(37, 23, |x, y| x < 30 && y > 2),
         ];
         for m in &shapes {
             for d in [1, 2, 3, 5] {

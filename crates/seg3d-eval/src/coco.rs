@@ -114,11 +114,11 @@ pub fn evaluate(ds: &Dataset, iou_type: IouType) -> Summary {
 mod tests {
     use super::*;
     use crate::dataset::{Detection, EvalImage, GroundTruthObject};
-    use crate::masks::Mask;
+    use crate::masks::CroppedMask;
 
     #[test]
     fn per_category_lists_the_categories_the_dataset_holds() {
-        let m = Mask::from_fn(20, 20, |x, y| (5..15).contains(&x) && (5..15).contains(&y));
+        let m = CroppedMask::from_fn(20, 20, |x, y| (5..15).contains(&x) && (5..15).contains(&y));
         let gt = GroundTruthObject::new(1, 1, m.area() as f64, m.bbox_xywh(), m.clone());
         let ds = Dataset {
             categories: vec![(1, "box".into()), (2, "book".into()), (3, "clock".into())],

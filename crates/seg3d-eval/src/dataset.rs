@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use crate::boundary::BoundaryCache;
 use crate::error::{EvalError, Result};
-use crate::masks::Mask;
+use crate::masks::CroppedMask;
 use crate::results::{CocoResult, read_results};
 use seg3d_synth::{GroundTruth, ObjectClass};
 
@@ -23,19 +23,19 @@ pub struct GroundTruthObject {
     /// `[x, y, w, h]` of the visible mask, pixel edges.
     pub bbox: [f64; 4],
     /// Visible mask.
-    pub mask: Mask,
+    pub mask: CroppedMask,
     /// Its boundary, made on first use.
     boundary: BoundaryCache,
 }
 
 impl GroundTruthObject {
     /// A ground-truth object (its boundary is computed when first asked for).
-    pub fn new(id: u64, category: u32, area: f64, bbox: [f64; 4], mask: Mask) -> GroundTruthObject {
+    pub fn new(id: u64, category: u32, area: f64, bbox: [f64; 4], mask: CroppedMask) -> GroundTruthObject {
         GroundTruthObject { id, category, area, bbox, mask, boundary: BoundaryCache::default() }
     }
 
     /// The mask's boundary ([`BoundaryCache`]): the boundary-iou-api's `ann["boundary"]`.
-    pub fn boundary(&self) -> &Mask {
+    pub fn boundary(&self) -> &CroppedMask {
         self.boundary.get(&self.mask)
     }
 }
@@ -50,19 +50,19 @@ pub struct Detection {
     /// `[x, y, w, h]`.
     pub bbox: [f64; 4],
     /// The mask (needed for mask and boundary AP).
-    pub mask: Option<Mask>,
+    pub mask: Option<CroppedMask>,
     /// Its mask's boundary, made on first use.
     boundary: BoundaryCache,
 }
 
 impl Detection {
     /// A detection (its mask's boundary is computed when first asked for).
-    pub fn new(category: u32, score: f64, bbox: [f64; 4], mask: Option<Mask>) -> Detection {
+    pub fn new(category: u32, score: f64, bbox: [f64; 4], mask: Option<CroppedMask>) -> Detection {
         Detection { category, score, bbox, mask, boundary: BoundaryCache::default() }
     }
 
     /// The mask's boundary ([`BoundaryCache`]); `None` without a mask.
-    pub fn boundary(&self) -> Option<&Mask> {
+    pub fn boundary(&self) -> Option<&CroppedMask> {
         Some(self.boundary.get(self.mask.as_ref()?))
     }
 }
@@ -126,7 +126,7 @@ pub fn load_scenes(dir: &Path) -> Result<Dataset> {
         let labels = img.to_luma16().into_raw();
         let mut gts = Vec::new();
         for o in &gt.objects {
-            let mask = Mask::from_fn(w, h, |x, y| labels[(y * w + x) as usize] == o.id);
+            let mask = CroppedMask::from_fn(w, h, |x, y| labels[(y * w + x) as usize] == o.id);
             if mask.area() as usize != o.visible_px {
                 return Err(invalid(
                     &labels_path,
@@ -175,10 +175,7 @@ impl Dataset {
             if !self.categories.iter().any(|c| c.0 == r.category_id) {
                 return Err(invalid(source, format!("prediction {n}: unknown category_id {}", r.category_id)));
             }
-            let mask = match &r.segmentation {
-                Some(rle) => Some(Mask::from_rle(rle).map_err(|e| invalid(source, format!("prediction {n}: {e}")))?),
-                None => None,
-            };
+            let mask = r.segmentation.as_ref().map(CroppedMask::from);
             if let (Some(m), Some(g)) = (&mask, img.gts.first())
                 && (m.width, m.height) != (g.mask.width, g.mask.height)
             {

@@ -9,10 +9,11 @@
 //! (`tests/pycocotools.rs`). Boundary AP ([`boundary`], Cheng et al. 2021) is the same COCO AP
 //! with min(mask IoU, boundary IoU) as the IoU ([`IouType::Boundary`]), checked against the
 //! boundary-iou-api's definition (`tests/boundary_reference.rs`); [`matched`](mod@matched)
-//! gives the mean mask and boundary IoU of the objects found at score >= 0.5. Predictions are
-//! COCO results files ([`results`]) with masks as RLE in pycocotools' compressed form, which
-//! [`write_results`] writes and `COCO.loadRes` reads (`tests/results_file.rs`). No
-//! deep-learning dependency.
+//! gives the mean mask and boundary IoU of the objects found at score >= 0.5. Predictions
+//! are COCO results files ([`results`]) with masks as [`seg3d_core::CocoRle`], written in
+//! pycocotools' compressed form, which [`write_results`] writes and `COCO.loadRes` reads
+//! (`tests/results_file.rs`); IoUs are computed on [`CroppedMask`]s, masks held as their bounding
+//! rectangle's pixels. No deep-learning dependency.
 
 #![warn(missing_docs)]
 
@@ -31,7 +32,7 @@ pub use boundary::{DILATION_RATIO, boundary_iou, dilation_px, mask_to_boundary};
 pub use coco::{STAT_NAMES, Summary, evaluate};
 pub use dataset::{Dataset, Detection, EvalImage, GroundTruthObject, category_id, load_scenes};
 pub use error::{EvalError, Result};
-pub use masks::{Mask, Rle};
+pub use masks::CroppedMask;
 pub use matched::{Matched, matched};
 pub use matching::IouType;
 pub use results::{CocoResult, read_results, results_json, write_results};

@@ -89,17 +89,17 @@ pub fn matched(ds: &Dataset) -> Matched {
 mod tests {
     use super::*;
     use crate::dataset::{Detection, EvalImage, GroundTruthObject};
-    use crate::masks::Mask;
+    use crate::masks::CroppedMask;
 
-    fn rect(x0: u32, y0: u32, x1: u32, y1: u32) -> Mask {
-        Mask::from_fn(20, 20, |x, y| (x0..x1).contains(&x) && (y0..y1).contains(&y))
+    fn rect(x0: u32, y0: u32, x1: u32, y1: u32) -> CroppedMask {
+        CroppedMask::from_fn(20, 20, |x, y| (x0..x1).contains(&x) && (y0..y1).contains(&y))
     }
 
-    fn gt(id: u64, category: u32, m: Mask) -> GroundTruthObject {
+    fn gt(id: u64, category: u32, m: CroppedMask) -> GroundTruthObject {
         GroundTruthObject::new(id, category, m.area() as f64, m.bbox_xywh(), m)
     }
 
-    fn dt(category: u32, score: f64, m: Mask) -> Detection {
+    fn dt(category: u32, score: f64, m: CroppedMask) -> Detection {
         Detection::new(category, score, m.bbox_xywh(), Some(m))
     }
 

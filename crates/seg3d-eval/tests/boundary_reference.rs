@@ -6,7 +6,7 @@
 //! boundary's pixel count exactly, Boundary AP's twelve figures and per-class AP, and the matched
 //! figure, to 1e-3. The expected numbers come from OpenCV and pycocotools, not from this crate.
 
-use seg3d_eval::{DILATION_RATIO, IouType, Mask, STAT_NAMES, evaluate, load_scenes, mask_to_boundary, matched};
+use seg3d_eval::{CroppedMask, DILATION_RATIO, IouType, STAT_NAMES, evaluate, load_scenes, mask_to_boundary, matched};
 use serde_json::Value;
 
 mod common;
@@ -27,7 +27,7 @@ fn boundaries_of_hand_made_rectangles_match_opencv() {
     for c in cases {
         let s: Vec<u32> = c["size"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as u32).collect();
         let r: Vec<u32> = c["rect"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as u32).collect();
-        let m = Mask::from_fn(s[0], s[1], |x, y| (r[0]..r[2]).contains(&x) && (r[1]..r[3]).contains(&y));
+        let m = CroppedMask::from_fn(s[0], s[1], |x, y| (r[0]..r[2]).contains(&x) && (r[1]..r[3]).contains(&y));
         let b = mask_to_boundary(&m, DILATION_RATIO);
         assert_eq!(b.area(), c["boundary_px"].as_u64().unwrap(), "{s:?} image, rect {r:?}");
     }
@@ -48,7 +48,7 @@ fn boundary_ap_and_matched_ious_match_the_reference() {
         serde_json::from_str(&std::fs::read_to_string(fixture("predictions.json")).unwrap()).unwrap();
     let dt_px: Vec<u64> = results
         .iter()
-        .map(|r| mask_to_boundary(&Mask::from_rle(r.segmentation.as_ref().unwrap()).unwrap(), DILATION_RATIO).area())
+        .map(|r| mask_to_boundary(&CroppedMask::from(r.segmentation.as_ref().unwrap()), DILATION_RATIO).area())
         .collect();
     let want: Vec<u64> = expected["dt_boundary_px"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
     assert_eq!(dt_px, want, "predicted boundaries (pixels per prediction)");

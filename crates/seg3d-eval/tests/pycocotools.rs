@@ -6,6 +6,7 @@
 
 use std::path::Path;
 
+use seg3d_core::CocoRle;
 use seg3d_eval::{CocoResult, IouType, STAT_NAMES, evaluate, load_scenes};
 
 mod common;
@@ -60,7 +61,7 @@ fn the_true_masks_score_one_and_no_predictions_zero() {
                 category_id: g.category,
                 score: 0.9,
                 bbox: Some(g.bbox),
-                segmentation: Some(g.mask.to_rle()),
+                segmentation: Some(CocoRle::encode(&g.mask.to_mask())),
             })
         })
         .collect();

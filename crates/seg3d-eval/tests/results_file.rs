@@ -11,8 +11,9 @@
 
 use std::path::Path;
 
+use seg3d_core::CocoRle;
 use seg3d_eval::{
-    CocoResult, EvalError, IouType, Mask, STAT_NAMES, evaluate, load_scenes, read_results, results_json, write_results,
+    CroppedMask, EvalError, IouType, STAT_NAMES, evaluate, load_scenes, read_results, results_json, write_results,
 };
 
 mod common;
@@ -21,7 +22,7 @@ use common::{fixture, fixture_json, scenes};
 #[test]
 fn the_writer_writes_the_file_pycocotools_read() {
     let results = read_results(&fixture("predictions.json")).unwrap();
-    let text = results_json(&results).unwrap();
+    let text = results_json(&results);
     if let Some(dir) = std::env::var_os("SEG3D_EVAL_WRITE_FIXTURES") {
         std::fs::write(fixture("results_coco.json"), &text).unwrap();
         std::fs::create_dir_all(&dir).unwrap();
@@ -57,7 +58,7 @@ fn seg3d_eval_scores_our_results_file_as_pycocotools_does() {
     // The masks are the ones pycocotools decoded: same area, same box (`mask.toBbox`).
     let results = read_results(&fixture("results_coco.json")).unwrap();
     for (k, r) in results.iter().enumerate() {
-        let m = Mask::from_rle(r.segmentation.as_ref().unwrap()).unwrap();
+        let m = CroppedMask::from(r.segmentation.as_ref().unwrap());
         assert_eq!(m.area(), expected["mask_areas"][k].as_u64().unwrap(), "result {k}");
         let bbox: Vec<f64> =
             expected["mask_bboxes"][k].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
@@ -99,16 +100,17 @@ fn malformed_results_name_the_result() {
     );
     let e = read_results(&path).unwrap_err().to_string();
     assert!(e.contains("result 1") && e.contains("add up to 5 pixels"), "{e}");
+    // Uncompressed runs beyond pycocotools' 32-bit counts (which it would wrap).
+    write(
+        r#"[{"image_id": 0, "category_id": 1, "score": 0.5, "segmentation": {"size": [4, 4], "counts": [16]}},
+            {"image_id": 0, "category_id": 1, "score": 0.5,
+             "segmentation": {"size": [65536, 65536], "counts": [4294967296]}}]"#,
+    );
+    let e = read_results(&path).unwrap_err().to_string();
+    assert!(e.contains("result 1") && e.contains("run 0 is 4294967296 pixels") && e.contains("32-bit"), "{e}");
     write(r#"{"image_id": 0}"#);
     assert!(read_results(&path).unwrap_err().to_string().contains("not a JSON list"));
-    // A mask whose runs do not cover its size cannot be written.
-    let bad = CocoResult {
-        image_id: 0,
-        category_id: 1,
-        score: 0.5,
-        bbox: None,
-        segmentation: Some(seg3d_eval::Rle { size: [2, 2], counts: vec![1, 2] }),
-    };
-    let e = write_results(&tmp.path().join("out.json"), &[bad], false).unwrap_err().to_string();
-    assert!(e.contains("result 0") && e.contains("add up to 3 pixels"), "{e}");
+    // A mask whose runs do not cover its size cannot be made, so it cannot be written either.
+    let e = CocoRle::from_runs(2, 2, vec![1, 2]).unwrap_err().to_string();
+    assert!(e.contains("add up to 3 pixels"), "{e}");
 }
