@@ -9,7 +9,8 @@
 //! (`tests/pycocotools.rs`). Boundary AP ([`boundary`], Cheng et al. 2021) is the same COCO AP
 //! with min(mask IoU, boundary IoU) as the IoU ([`IouType::Boundary`]), checked against the
 //! boundary-iou-api's definition (`tests/boundary_reference.rs`); [`matched`](mod@matched)
-//! gives the mean mask and boundary IoU of the objects found at score >= 0.5. Predictions
+//! gives the mean mask and boundary IoU of the objects found at score >= 0.5, matched one-to-one
+//! by [`match_objects`], seg3d's one matching rule (`seg3d demo` matches by it too). Predictions
 //! are COCO results files ([`results`]) with masks as [`seg3d_core::CocoRle`], written in
 //! pycocotools' compressed form, which [`write_results`] writes and `COCO.loadRes` reads
 //! (`tests/results_file.rs`); IoUs are computed on [`CroppedMask`]s, masks held as their bounding
@@ -33,6 +34,6 @@ pub use coco::{STAT_NAMES, Summary, evaluate};
 pub use dataset::{Dataset, Detection, EvalImage, GroundTruthObject, category_id, load_scenes};
 pub use error::{EvalError, Result};
 pub use masks::CroppedMask;
-pub use matched::{Matched, matched};
+pub use matched::{Matched, match_objects, match_objects_where, matched};
 pub use matching::IouType;
 pub use results::{CocoResult, read_results, results_json, write_results};
