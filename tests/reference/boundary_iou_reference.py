@@ -20,9 +20,11 @@ pycocotools, not from seg3d.
 Inputs: the predictions of tests/reference/eval_pycocotools.py (crates/seg3d-eval/tests/fixtures/
 predictions.json) on its eight scenes. Writes boundary_expected.json there with
 - "boundary": the twelve COCOeval stats and the per-class AP of Boundary AP;
-- "matched": for each ground-truth object the detection of the same class with score >= 0.5
-  and the highest mask IoU (>= 0.5; ties keep the higher score, then file order), the count
-  matched and the mean mask IoU and boundary IoU over the matched objects;
+- "matched": ground-truth objects matched one-to-one to detections of the same class with score
+  >= 0.5, image by image, greedily by mask IoU (largest first, >= 0.5; equal IoUs to the
+  higher-scored detection, then the earlier in the file, then to the earlier object: seg3d-eval's
+  match_objects), the count matched and the mean mask IoU and boundary IoU over the matched
+  objects;
 - "gt_boundary_px" / "dt_boundary_px": boundary pixel counts of every ground-truth object
   (scene order, object order) and prediction (file order);
 - "synthetic": boundary pixel counts of hand-made rectangles in images of several sizes (on the
@@ -141,20 +143,32 @@ def boundary_figures(images, gt_anns, results, dets, dt_masks, gt_masks, dilatio
         s = ev.eval["precision"][:, :, k, 0, 2]
         per_cat[CLASSES[cat_id - 1]] = float(np.mean(s[s > -1])) if (s > -1).any() else -1.0
 
-    # The matched figure.
+    # The matched figure, by seg3d's matching rule (seg3d_eval::match_objects), image by image:
+    # the detections with score >= MIN_SCORE ranked by descending score (file order among equals),
+    # the pairs of the same class with mask IoU >= MIN_MASK_IOU taken largest IoU first (then the
+    # higher-ranked detection, then the earlier object), each detection and object at most once.
+    match = {}  # ground-truth id -> (index in results, mask IoU)
+    for image in images:
+        objs = [g for g in gt_anns if g["image_id"] == image["id"]]
+        cands = [i for i, r in enumerate(results) if r["image_id"] == image["id"] and r["score"] >= MIN_SCORE]
+        rank = [cands[j] for j in np.argsort([-results[i]["score"] for i in cands], kind="mergesort")]
+        pairs = []
+        for r, i in enumerate(rank):
+            for k, g in enumerate(objs):
+                if results[i]["category_id"] == g["category_id"]:
+                    v = float(mask_utils.iou([dets[i]["segmentation"]], [g["segmentation"]], [0])[0][0])
+                    if v >= MIN_MASK_IOU:
+                        pairs.append((-v, r, k))
+        used = set()
+        for neg_v, r, k in sorted(pairs):
+            if objs[k]["id"] not in match and r not in used:
+                match[objs[k]["id"]] = (rank[r], -neg_v)
+                used.add(r)
+    # Means over the objects in ground-truth order.
     matched_mask, matched_boundary = [], []
     for g in gt_anns:
-        cands = [(i, r) for i, r in enumerate(results) if r["image_id"] == g["image_id"]
-                 and r["category_id"] == g["category_id"] and r["score"] >= MIN_SCORE]
-        order = np.argsort([-r["score"] for _, r in cands], kind="mergesort")
-        best = None
-        for j in order:
-            i = cands[j][0]
-            v = float(mask_utils.iou([dets[i]["segmentation"]], [g["segmentation"]], [0])[0][0])
-            if v >= MIN_MASK_IOU and (best is None or v > best[1]):
-                best = (i, v)
-        if best is not None:
-            i, v = best
+        if g["id"] in match:
+            i, v = match[g["id"]]
             matched_mask.append(v)
             matched_boundary.append(float(mask_utils.iou([dets[i]["boundary"]], [g["boundary"]], [0])[0][0]))
     print(f"matched {len(matched_mask)} of {len(gt_anns)}: mean mask IoU {np.mean(matched_mask):.4f}, "
