@@ -16,7 +16,6 @@ mod support;
 
 use burn::tensor::Device;
 use criterion::{BatchSize, Criterion, criterion_group, criterion_main};
-use seg3d::pipeline::instances_of;
 use seg3d_lift::{LiftConfig, Lifter};
 use seg3d_model::{Flavour, MaskHead, MaskRcnn, ModelConfig, RawDetection, floats};
 use support::{bench_frame, mask_stage, random_weights, sync};
@@ -143,7 +142,8 @@ fn bench(c: &mut Criterion) {
 
     // Lifting the detections' masks through the TUM desk frame's depth.
     let (lift_frame, camera) = tum_rgbd();
-    let instances = instances_of(&detections, lift_frame.color.width(), lift_frame.color.height()).unwrap();
+    let instances =
+        seg3d_model::as_instances(&detections, lift_frame.color.width(), lift_frame.color.height()).unwrap();
     let mut lifter = Lifter::new(camera, LiftConfig::default()).unwrap();
     g.bench_function(format!("lift_{DETECTIONS}"), |b| {
         b.iter(|| lifter.lift(&lift_frame.depth, Some(lift_frame.color.view()), &instances).unwrap())

@@ -50,8 +50,9 @@ enum Command {
     /// or of the image border, d = max(1, round(0.02 x image diagonal)), 8 px at 320x240.
     /// Boundary IoU of two masks is the IoU of their boundaries.
     ///
-    /// Matched: each ground-truth object's detection of the same class with score >= 0.5 and
-    /// the highest mask IoU with it, if that IoU is >= 0.5. Printed, and written to --out as
+    /// Matched: ground-truth objects and detections of the same class with score >= 0.5, paired
+    /// one to one greedily by mask IoU (largest first, at least 0.5): the one rule `seg3d demo`
+    /// matches by too. Printed, and written to --out as
     /// `matched`: `matched_objects` of `objects`, `mean_mask_iou_of_matched` and
     /// `mean_boundary_iou_of_matched` (means over the matched objects).
     Eval(cli::eval::EvalArgs),

@@ -49,7 +49,7 @@ fn eval_of_the_committed_predictions_gives_pycocotools_figures() {
     assert_eq!(ours["boundary_dilation_ratio"], 0.02);
     assert_boundary_figures(&ours, &reference["boundary"], &reference["matched"], "0.02");
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(stdout.contains("boundary") && stdout.contains("matched (best same-class detection"), "{}", text(&o));
+    assert!(stdout.contains("boundary") && stdout.contains("matched (one to one, same class"), "{}", text(&o));
     // An existing report is refused.
     let o = eval(&[], &report);
     assert_eq!(o.status.code(), Some(3), "{}", text(&o));

@@ -120,7 +120,7 @@ fn run_on_several_frames_writes_masks_scene_boxes_and_one_results_file_that_eval
             assert_eq!((m.height(), m.width()), (480, 640));
             assert_eq!(m.area(), d["mask_area"].as_u64().unwrap(), "detection {i}");
             // The results file carries the same mask, class, score and the box as x, y, w, h.
-            let seg = r.segmentation.as_ref().unwrap().compressed().unwrap();
+            let seg = r.segmentation.as_ref().unwrap();
             assert_eq!(seg.counts(), m.counts(), "detection {i}");
             assert_eq!(r.category_id as u64, d["category_id"].as_u64().unwrap());
             // report.json writes the f32 score and corners in their shortest form; parsed back to

@@ -1,5 +1,6 @@
 //! What the model returns: per detection the box, score, label, class name and mask.
 
+use seg3d_core::{CoreError, Instance, Instances, Mask, ProbabilityMap};
 use serde::Serialize;
 
 /// A mask pasted into the image, stored as the probability patch covering its box region
@@ -79,4 +80,54 @@ pub struct Detection {
     /// The mask.
     #[serde(skip)]
     pub mask: InstanceMask,
+}
+
+/// The detections of one `width` x `height` image in seg3d's vocabulary: each mask pasted into
+/// the image once, carrying the model's probabilities (the object's outline is then the 0.5
+/// crossing at sub-pixel precision, not pixel edges) and the binary mask exactly as the model
+/// thresholds it (`InstanceMask::contains`), with the box, score, label and class name.
+pub fn as_instances(detections: &[Detection], width: u32, height: u32) -> Result<Instances, CoreError> {
+    let mut instances = Instances::empty(width, height);
+    for d in detections {
+        let probs = d.mask.full_probs();
+        let binary = probs.iter().map(|&p| d.mask.contains(p)).collect();
+        instances.push(Instance {
+            mask: Mask::new(width, height, binary)?.with_probability(ProbabilityMap::new(width, height, probs)?)?,
+            class_name: d.class_name.clone(),
+            score: d.score,
+            bbox: Some(d.bbox),
+            label: Some(d.label),
+        })?;
+    }
+    Ok(instances)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn instances_carry_the_pasted_mask_its_probabilities_and_the_label() {
+        // A 2x2 patch at (1, 1) of a 4x3 image; detectron2's inclusive 0.5 threshold.
+        let mask = InstanceMask {
+            image_size: [3, 4],
+            origin: [1, 1],
+            size: [2, 2],
+            probs: vec![0.2, 0.5, 0.9, 0.49],
+            threshold: 0.5,
+            inclusive: true,
+        };
+        let d = Detection { bbox: [1.0, 1.0, 3.0, 3.0], score: 0.8, label: 7, class_name: "cup".into(), mask };
+        let all = as_instances(std::slice::from_ref(&d), 4, 3).unwrap();
+        assert_eq!((all.len(), all.image_size()), (1, (4, 3)));
+        let inst = &all[0];
+        assert_eq!((inst.label, inst.bbox, inst.class_name.as_str()), (Some(7), Some([1.0, 1.0, 3.0, 3.0]), "cup"));
+        let inside: Vec<(u32, u32)> =
+            (0..3).flat_map(|v| (0..4).map(move |u| (u, v))).filter(|&(u, v)| inst.mask.get(u, v)).collect();
+        assert_eq!(inside, [(2, 1), (1, 2)], "p >= 0.5 inside the patch, nothing outside it");
+        assert_eq!(inst.mask.probability().unwrap().get(2, 2), 0.49);
+        assert_eq!(inst.mask.count(), d.mask.area());
+        // A mask of another size than the image is refused, not pasted.
+        assert!(as_instances(&[d], 5, 3).is_err());
+    }
 }

@@ -38,7 +38,7 @@ pub use config::{
     AnchorConfig, BackboneConfig, BlockKind, BoxHeadConfig, CONFIG_METADATA_KEY, ChannelOrder, Flavour, FpnConfig,
     InputConfig, MaskHeadConfig, MaskHeadKind, ModelConfig, PointRendConfig, RpnConfig, TopBlock,
 };
-pub use detection::{Detection, InstanceMask};
+pub use detection::{Detection, InstanceMask, as_instances};
 pub use error::{ModelError, Result};
 pub use host_device::{floats, ints, to_device};
 pub use layers::pil_resize::resize_bilinear_u8;

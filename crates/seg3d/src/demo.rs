@@ -138,30 +138,6 @@ pub fn mask_ious(masks: &[&[bool]], labels: &[u16], ids: &[u16]) -> Vec<Vec<f64>
         .collect()
 }
 
-/// Greedy one-to-one matching by IoU (largest first, at least `min_iou`): for each object
-/// `k`, the mask matched to it and the IoU.
-pub fn match_greedy(iou: &[Vec<f64>], n_objects: usize, min_iou: f64) -> Vec<Option<(usize, f64)>> {
-    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-    for (i, row) in iou.iter().enumerate() {
-        for (k, &v) in row.iter().enumerate() {
-            if v >= min_iou {
-                pairs.push((v, i, k));
-            }
-        }
-    }
-    // largest IoU first; ties by mask index (score order), then object
-    pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
-    let mut out = vec![None; n_objects];
-    let mut used = vec![false; iou.len()];
-    for (v, i, k) in pairs {
-        if out[k].is_none() && !used[i] {
-            out[k] = Some((i, v));
-            used[i] = true;
-        }
-    }
-    out
-}
-
 /// The PCA box extents as (width, height, depth) of an object whose local axes (columns of
 /// `rotation_camera`: width, depth, height) are given in the camera frame.
 pub fn extents_on_true_axes(axes: &[[f64; 3]; 3], extents: &[f64; 3], rotation_camera: &[[f64; 3]; 3]) -> [f64; 3] {
@@ -290,7 +266,8 @@ pub fn score(gt: &GroundTruth, labels: &[u16], instances: &Instances, lifted: &L
     let ids: Vec<u16> = gt.objects.iter().map(|o| o.id).collect();
     let masks: Vec<&[bool]> = instances.iter().map(|i| i.mask.as_slice()).collect();
     let iou = mask_ious(&masks, labels, &ids);
-    let matched = match_greedy(&iou, ids.len(), MATCH_IOU);
+    // The one matching rule, as `seg3d eval` matches (it gates by class and score besides).
+    let matched = seg3d_eval::match_objects(&iou, ids.len(), MATCH_IOU);
     let mut used = vec![false; masks.len()];
     for (i, _) in matched.iter().flatten() {
         used[*i] = true;
@@ -596,14 +573,6 @@ pub fn paper_table(rows: &[ObjectRow]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn greedy_matching_takes_the_best_pair_first_and_is_one_to_one() {
-        // mask 0 overlaps both objects, better object 1; mask 1 only object 1 (less)
-        let iou = vec![vec![0.6, 0.9], vec![0.0, 0.7]];
-        // greedy: object 1 takes mask 0 (0.9); mask 1 finds object 1 taken, mask 0 is used
-        assert_eq!(match_greedy(&iou, 2, 0.5), vec![None, Some((0, 0.9))]);
-    }
 
     #[test]
     fn ious_count_pixels() {

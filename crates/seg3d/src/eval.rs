@@ -4,8 +4,8 @@
 
 use std::path::Path;
 
-use seg3d_core::{Instance, Instances};
-use seg3d_eval::{CocoResult, Dataset, IouType, Mask, Matched, STAT_NAMES, Summary, evaluate, matched};
+use seg3d_core::{CocoRle, Instance, Instances};
+use seg3d_eval::{CocoResult, Dataset, IouType, Matched, STAT_NAMES, Summary, evaluate, matched};
 use seg3d_synth::ObjectClass;
 use serde::Serialize;
 
@@ -40,14 +40,12 @@ pub fn results_from_instances(
             dropped += 1;
             continue;
         };
-        let (width, height) = instances.image_size();
-        let mask = Mask::from_fn(width, height, |x, y| inst.mask.get(x, y));
         out.push(CocoResult {
             image_id,
             category_id,
             score: inst.score as f64,
             bbox: inst.bbox.map(|b| [b[0] as f64, b[1] as f64, (b[2] - b[0]) as f64, (b[3] - b[1]) as f64]),
-            segmentation: Some(mask.to_rle()),
+            segmentation: Some(CocoRle::encode(&inst.mask)),
         });
     }
     (out, dropped)
@@ -78,8 +76,8 @@ pub struct EvalReport {
     pub boundary: Summary,
     /// The boundary width as a fraction of the image diagonal (boundary AP and `matched`).
     pub boundary_dilation_ratio: f64,
-    /// Per object, its best same-class detection at score >= 0.5 with mask IoU >= 0.5: the
-    /// count and the mean mask and boundary IoU of the matched objects.
+    /// Objects and same-class detections at score >= 0.5 paired one to one by mask IoU (largest
+    /// first, at least 0.5): the count and the mean mask and boundary IoU of the matched objects.
     pub matched: Matched,
 }
 
@@ -101,7 +99,7 @@ pub fn report(ds: &mut Dataset, dilation_ratio: f64) -> EvalReport {
     }
     let mean = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |v| format!("{v:.4}"));
     println!(
-        "matched (best same-class detection at score >= {}, mask IoU >= {}): {} of {} objects; \
+        "matched (one to one, same class, score >= {}, mask IoU >= {}): {} of {} objects; \
          mean mask IoU {}, mean boundary IoU {}",
         matched.min_score,
         matched.min_mask_iou,

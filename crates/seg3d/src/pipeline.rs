@@ -4,9 +4,9 @@ use std::cell::RefCell;
 use std::path::Path;
 use std::time::Instant;
 
-use seg3d_core::{Instance, Instances, Mask, ProbabilityMap};
+use seg3d_core::Instances;
 use seg3d_lift::{LiftConfig, LiftedFrame, Lifter};
-use seg3d_model::{Detection, MaskRcnn, RgbImage, WeightFile};
+use seg3d_model::{MaskRcnn, RgbImage, WeightFile, as_instances};
 use serde::Serialize;
 
 use crate::error::{Error, OptionField, Result};
@@ -164,7 +164,7 @@ impl Pipeline {
         if let Some(classes) = &self.classes {
             detections.retain(|d| classes.contains(&d.class_name));
         }
-        instances_of(&detections, c.width(), c.height())
+        Ok(as_instances(&detections, c.width(), c.height())?)
     }
 
     /// Detects and lifts one frame.
@@ -182,25 +182,6 @@ impl Pipeline {
         let lift_ms = ms(t1);
         Ok(FrameResult { instances, lifted, timings: Timings { detect_ms, lift_ms, ..Timings::default() } })
     }
-}
-
-/// The model's detections in a `width` x `height` image as [`Instances`]: each mask pasted at full
-/// resolution once, with the model's probabilities (the object's outline is then the 0.5 crossing
-/// at sub-pixel precision, not pixel edges) and the binary mask exactly as the model thresholds it.
-pub fn instances_of(detections: &[Detection], width: u32, height: u32) -> Result<Instances> {
-    let mut instances = Instances::empty(width, height);
-    for d in detections {
-        let probs = d.mask.full_probs();
-        let binary = probs.iter().map(|&p| d.mask.contains(p)).collect();
-        instances.push(Instance {
-            mask: Mask::new(width, height, binary)?.with_probability(ProbabilityMap::new(width, height, probs)?)?,
-            class_name: d.class_name.clone(),
-            score: d.score,
-            bbox: Some(d.bbox),
-            label: Some(d.label),
-        })?;
-    }
-    Ok(instances)
 }
 
 /// Milliseconds since `t`.
