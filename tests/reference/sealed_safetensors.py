@@ -6,7 +6,7 @@ metadata (``seg3d_tensor_sha256``: a JSON object, sorted keys, from each tensor 
 ``__metadata__.KEY`` to the lowercase hex SHA-256 of the stored bytes). Every script here that
 writes a safetensors file calls :func:`seal` on it right after ``save_file``.
 
-The layout is the one ``weights-convert``'s ``sealed_bytes`` writes (weights-convert/src/sealed.rs),
+The layout is the one ``weights-convert``'s ``sealed_bytes`` writes (crates/seg3d-convert/src/sealed.rs),
 byte for byte: the header holds ``__metadata__`` first with its keys sorted (so several keys
 no longer make the bytes vary from run to run, as safetensors' own writer does), then the
 tensors in the order of their data, padded with spaces to a multiple of 8; the data region is

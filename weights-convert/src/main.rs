@@ -5,8 +5,8 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
+use seg3d_convert::{ModelChoice, OutDtype, Preset, Request, SealRequest};
 use seg3d_model::ModelConfig;
-use weights_convert::{ModelChoice, OutDtype, Preset, Request, SealRequest};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum DtypeArg {
@@ -52,7 +52,7 @@ struct Cli {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
-    if weights_convert::is_safetensors(&cli.input)? {
+    if seg3d_convert::is_safetensors(&cli.input)? {
         return add_digests(cli);
     }
     let model = if let Some(name) = &cli.preset {
@@ -79,7 +79,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     let request =
         Request { input: cli.input, output: cli.output, model, dtype, allow_extra: cli.allow_extra, force: cli.force };
     let summary =
-        weights_convert::convert(&request).with_context(|| format!("cannot convert {}", request.input.display()))?;
+        seg3d_convert::convert(&request).with_context(|| format!("cannot convert {}", request.input.display()))?;
     println!("{summary}");
     Ok(())
 }
@@ -106,7 +106,7 @@ fn add_digests(cli: Cli) -> anyhow::Result<()> {
         );
     }
     let request = SealRequest { input: cli.input, output: cli.output, force: cli.force };
-    let summary = weights_convert::add_digests(&request)
+    let summary = seg3d_convert::add_digests(&request)
         .with_context(|| format!("cannot add digests to {}", request.input.display()))?;
     println!("{summary}");
     Ok(())

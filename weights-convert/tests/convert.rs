@@ -348,7 +348,7 @@ fn not_a_checkpoint() {
     assert!(msg.contains("not a checkpoint"), "{msg}");
     // The binary adds digests to a safetensors input (tests/add_digests.rs); the library's
     // checkpoint reader refuses one and says what it is.
-    let err = weights_convert::read_checkpoint(&seg3d_testkit::fixture_path("tv_r18n.safetensors")).err().unwrap();
+    let err = seg3d_convert::read_checkpoint(&seg3d_testkit::fixture_path("tv_r18n.safetensors")).err().unwrap();
     let msg = err.to_string();
     assert!(msg.contains("not a checkpoint") && msg.contains("safetensors") && msg.contains("add_digests"), "{msg}");
 }

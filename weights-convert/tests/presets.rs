@@ -5,9 +5,9 @@
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+use seg3d_convert::Preset;
+use seg3d_convert::presets::detect;
 use seg3d_model::MaskRcnn;
-use weights_convert::Preset;
-use weights_convert::presets::detect;
 
 fn state_dict(json_file: &str) -> BTreeMap<String, Vec<usize>> {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures").join(json_file);

@@ -27,11 +27,10 @@ pub struct Summary {
     pub per_category: Vec<(String, f64)>,
 }
 
-/// Evaluates the dataset's predictions.
-pub fn evaluate(ds: &Dataset, iou_type: IouType) -> Summary {
-    let p = Params::default();
+/// The precision and recall curves of every category, area range and detection cap:
+/// `curves[k][a][m]`, COCOeval's `evaluate` then `accumulate`.
+fn curves(ds: &Dataset, p: &Params, iou_type: IouType) -> Vec<Vec<Vec<Option<Curve>>>> {
     let max_det = *p.max_dets.last().unwrap();
-    // curves[k][a][m]
     let mut curves: Vec<Vec<Vec<Option<Curve>>>> = Vec::new();
     for &(cat, _) in &ds.categories {
         let mut per_area = Vec::new();
@@ -42,14 +41,21 @@ pub fn evaluate(ds: &Dataset, iou_type: IouType) -> Summary {
                 .filter_map(|img| {
                     let gts: Vec<_> = img.gts.iter().filter(|g| g.category == cat).collect();
                     let dts: Vec<_> = img.dts.iter().filter(|d| d.category == cat).collect();
-                    evaluate_image(&gts, &dts, area, max_det, &p, iou_type)
+                    evaluate_image(&gts, &dts, area, max_det, p, iou_type)
                 })
                 .collect();
             let refs: Vec<&ImageEval> = evals.iter().collect();
-            per_area.push(p.max_dets.iter().map(|&m| accumulate(&refs, m, &p)).collect());
+            per_area.push(p.max_dets.iter().map(|&m| accumulate(&refs, m, p)).collect());
         }
         curves.push(per_area);
     }
+    curves
+}
+
+/// Evaluates the dataset's predictions.
+pub fn evaluate(ds: &Dataset, iou_type: IouType) -> Summary {
+    let p = Params::default();
+    let curves = curves(ds, &p, iou_type);
     let area_index = |label: &str| p.area_rngs.iter().position(|a| a.label == label).unwrap();
     let m_index = |m: usize| p.max_dets.iter().position(|&x| x == m).unwrap();
     let t_index = |t: f64| p.iou_thrs.iter().position(|&x| x == t).expect("threshold in the list");
