@@ -11,9 +11,11 @@
 //! show (see the crate's tests).
 
 use seg3d_core::Camera;
+use seg3d_core::nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::classes::{Diameter, Dimensions, ObjectClass};
+use crate::exact::{apply, mat_mul, rows};
 use crate::noise::NoiseConfig;
 use crate::render::Render;
 use crate::scene::Scene;
@@ -153,7 +155,7 @@ impl GroundTruth {
     /// The ground truth of `scene` as `render` shows it.
     pub fn new(scene: &Scene, render: &Render, seed: u64, index: u64, noise: Option<NoiseConfig>) -> GroundTruth {
         let pose = &scene.pose;
-        let up = pose.rotation.apply(crate::math::V3::new(0.0, 0.0, 1.0));
+        let up = apply(&pose.rotation, &Vector3::new(0.0, 0.0, 1.0));
         let on_top = pose.to_camera(scene.target);
         let (w, h) = (scene.camera.width, scene.camera.height);
         let objects = scene
@@ -169,11 +171,11 @@ impl GroundTruth {
                     diameter: o.class.diameter(&o.primitives),
                     extents_sorted_m: o.dims.sorted_extents(),
                     pose: PoseGt {
-                        base_world_m: o.position.0,
+                        base_world_m: o.position.into(),
                         yaw_deg: o.yaw_deg,
-                        rotation_world: o.rotation.0,
-                        center_camera_m: pose.to_camera(o.center()).0,
-                        rotation_camera: pose.rotation.mul(&o.rotation).0,
+                        rotation_world: rows(&o.rotation),
+                        center_camera_m: pose.to_camera(o.center()).into(),
+                        rotation_camera: rows(&mat_mul(&pose.rotation, &o.rotation)),
                     },
                     shape: o.primitives.clone(),
                     visible_px: s.visible_px,
@@ -195,9 +197,9 @@ impl GroundTruth {
             files: files(),
             camera: scene.camera.clone(),
             camera_pose: CameraPoseGt {
-                position_world_m: pose.position.0,
-                rotation_world_to_camera: pose.rotation.0,
-                target_world_m: scene.target.0,
+                position_world_m: pose.position.into(),
+                rotation_world_to_camera: rows(&pose.rotation),
+                target_world_m: scene.target.into(),
                 distance_m: scene.distance_m,
                 azimuth_deg: scene.azimuth_deg,
                 elevation_deg: scene.elevation_deg,
@@ -205,10 +207,10 @@ impl GroundTruth {
             table: TableGt {
                 height_m: scene.table.height,
                 size_m: scene.table.size,
-                plane_normal_camera: up.0,
-                plane_offset_m: up.dot(on_top),
+                plane_normal_camera: up.into(),
+                plane_offset_m: up.dot(&on_top),
             },
-            light_world_m: scene.light.position.0,
+            light_world_m: scene.light.position.into(),
             noise,
             class_names: scene.objects.iter().map(|o| o.class.name().to_string()).collect(),
             objects,

@@ -3,9 +3,11 @@
 //! `min_visible_px` pixels (measured by rendering, so this is the one place the scene's
 //! definition and its renderer meet; `scene.rs` and `render.rs` do not import each other).
 
+use seg3d_core::nalgebra::Vector3;
+
 use crate::classes::ObjectClass;
 use crate::error::{Result, SynthError};
-use crate::math::{V3, sin_cos_deg};
+use crate::exact::sin_cos_deg;
 use crate::render;
 use crate::rng::Rng;
 use crate::scene::{CameraPose, Light, Object, Room, Scene, SceneConfig, Table, make_table};
@@ -22,8 +24,8 @@ fn room_and_table(rng: &mut Rng, half: [f64; 2], ceiling: f64, table_size: [f64;
         Pattern::Stripes { axis: 1, period: rng.range(0.2, 0.4) }
     };
     let room = Room {
-        min: V3::new(-half[0], -half[1], 0.0),
-        max: V3::new(half[0], half[1], ceiling),
+        min: Vector3::new(-half[0], -half[1], 0.0),
+        max: Vector3::new(half[0], half[1], ceiling),
         floor: Material { base: floor_a, second: floor_b, pattern: floor_pattern, grain: 0.05 },
         walls: Material::solid(wall, 0.03),
         ceiling: Material::solid([0.9, 0.9, 0.88], 0.01),
@@ -54,20 +56,20 @@ impl Scene {
         let distance_m = rng.range(config.distance_m[0], config.distance_m[1]);
         let azimuth_deg = rng.range(config.azimuth_deg[0], config.azimuth_deg[1]);
         let elevation_deg = rng.range(config.elevation_deg[0], config.elevation_deg[1]);
-        let target = V3::new(rng.range(-0.1, 0.1) * table_size[0], rng.range(-0.1, 0.1) * table_size[1], table_h);
+        let target = Vector3::new(rng.range(-0.1, 0.1) * table_size[0], rng.range(-0.1, 0.1) * table_size[1], table_h);
         let (se, ce) = sin_cos_deg(elevation_deg);
         let (sa, ca) = sin_cos_deg(azimuth_deg);
-        let eye = target + V3::new(sa * ce, -ca * ce, se) * distance_m;
+        let eye = target + Vector3::new(sa * ce, -ca * ce, se) * distance_m;
         let pose = CameraPose::look_at(eye, target);
         // The room holds the camera with at least 0.8 m to spare on every side.
         let half = [
-            (eye.x().abs() + 0.8).max(table_size[0] / 2.0 + 1.0) + rng.range(0.0, 1.5),
-            (eye.y().abs() + 0.8).max(table_size[1] / 2.0 + 1.0) + rng.range(0.0, 1.5),
+            (eye.x.abs() + 0.8).max(table_size[0] / 2.0 + 1.0) + rng.range(0.0, 1.5),
+            (eye.y.abs() + 0.8).max(table_size[1] / 2.0 + 1.0) + rng.range(0.0, 1.5),
         ];
-        let ceiling = (eye.z() + 0.4).max(2.5) + rng.range(0.0, 0.5);
+        let ceiling = (eye.z + 0.4).max(2.5) + rng.range(0.0, 0.5);
         let (room, table) = room_and_table(&mut rng, half, ceiling, table_size, table_h);
         let light = Light {
-            position: V3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), ceiling - 0.1),
+            position: Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), ceiling - 0.1),
             ambient: rng.range(0.25, 0.4),
             diffuse: 0.0,
         };
@@ -119,7 +121,7 @@ fn place_objects(config: &SceneConfig, scene: &Scene, rng: &mut Rng) -> Result<V
     let view_x = 0.8 * scene.distance_m * (cam.width as f64 / 2.0) / cam.fx;
     let view_y = 0.8 * scene.distance_m * (cam.height as f64 / 2.0) / cam.fy;
     let (hx, hy) = (scene.table.size[0] / 2.0, scene.table.size[1] / 2.0);
-    let mut placed: Vec<(V3, f64)> = Vec::new();
+    let mut placed: Vec<(Vector3<f64>, f64)> = Vec::new();
     let mut objects = Vec::new();
     for _ in 0..n {
         for _try in 0..200 {
@@ -130,16 +132,16 @@ fn place_objects(config: &SceneConfig, scene: &Scene, rng: &mut Rng) -> Result<V
             let r = ObjectClass::footprint_radius(&dims);
             let yaw = rng.range(0.0, 360.0);
             let material = random_object_material(rng);
-            let x = scene.target.x() + rng.range(-1.0, 1.0) * view_x;
-            let y = scene.target.y() + rng.range(-1.0, 1.0) * view_y;
+            let x = scene.target.x + rng.range(-1.0, 1.0) * view_x;
+            let y = scene.target.y + rng.range(-1.0, 1.0) * view_y;
             let on_table = x.abs() + r + 0.01 <= hx && y.abs() + r + 0.01 <= hy;
-            let in_view = (x - scene.target.x()).abs() + r <= view_x && (y - scene.target.y()).abs() + r <= view_y;
+            let in_view = (x - scene.target.x).abs() + r <= view_x && (y - scene.target.y).abs() + r <= view_y;
             let free = placed.iter().all(|(p, pr)| {
-                let (dx, dy) = (p.x() - x, p.y() - y);
+                let (dx, dy) = (p.x - x, p.y - y);
                 dx * dx + dy * dy >= (r + pr + 0.01) * (r + pr + 0.01)
             });
             if on_table && in_view && free {
-                let position = V3::new(x, y, scene.table.height);
+                let position = Vector3::new(x, y, scene.table.height);
                 placed.push((position, r));
                 objects.push(Object::new(objects.len() as u16 + 1, class, dims, primitives, position, yaw, material));
                 break;

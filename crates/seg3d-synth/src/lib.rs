@@ -19,7 +19,7 @@
 //!
 //! Determinism: all randomness comes from a seeded PCG32 ([`Rng`]) and all geometry uses only
 //! exact IEEE operations (no `sin`/`cos`/`ln`/`powf` from the platform library, see
-//! [`math::sin_cos_deg`]), so a seed gives the same bytes on every platform. The scene and the
+//! [`exact::sin_cos_deg`]), so a seed gives the same bytes on every platform. The scene and the
 //! noise use separate streams: turning noise on does not move the objects.
 //!
 //! A scene folder ([`write_scene`]) holds `color.png`, `depth.png` (16-bit, millimetres by
@@ -42,9 +42,9 @@
 pub mod classes;
 pub mod disparity;
 pub mod error;
+pub mod exact;
 pub mod ground_truth;
 mod layout;
-pub mod math;
 pub mod noise;
 pub mod render;
 pub mod rng;

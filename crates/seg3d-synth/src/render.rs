@@ -7,7 +7,9 @@
 //! point the renderer hit. With that unnormalised direction the ray parameter is the depth
 //! along the optical axis.
 
-use crate::math::V3;
+use seg3d_core::nalgebra::Vector3;
+
+use crate::exact::{apply, apply_transposed};
 use crate::scene::{Object, Scene};
 use crate::shapes::{Hit, Primitive};
 use crate::texture::Material;
@@ -50,16 +52,16 @@ enum Surface {
 }
 
 /// The nearest hit of a world-frame ray on an object, or `None`.
-pub fn hit_object(obj: &Object, o: V3, d: V3) -> Option<Hit> {
+pub fn hit_object(obj: &Object, o: Vector3<f64>, d: Vector3<f64>) -> Option<Hit> {
     // Bounding-sphere cull.
-    let c = obj.position + V3::new(0.0, 0.0, obj.bound.0);
+    let c = obj.position + Vector3::new(0.0, 0.0, obj.bound.0);
     let oc = o - c;
-    let (a, b, cc) = (d.dot(d), oc.dot(d), oc.dot(oc) - obj.bound.1 * obj.bound.1);
+    let (a, b, cc) = (d.dot(&d), oc.dot(&d), oc.dot(&oc) - obj.bound.1 * obj.bound.1);
     if b * b - a * cc < 0.0 || (b > 0.0 && cc > 0.0) {
         return None;
     }
-    let ol = obj.rotation.apply_transposed(o - obj.position);
-    let dl = obj.rotation.apply_transposed(d);
+    let ol = apply_transposed(&obj.rotation, &(o - obj.position));
+    let dl = apply_transposed(&obj.rotation, &d);
     let mut best: Option<Hit> = None;
     for p in &obj.primitives {
         if let Some(h) = p.intersect(ol, dl)
@@ -71,9 +73,14 @@ pub fn hit_object(obj: &Object, o: V3, d: V3) -> Option<Hit> {
     best
 }
 
-fn nearest(scene: &Scene, o: V3, d: V3, mut unoccluded: impl FnMut(usize)) -> Option<(f64, V3, Surface)> {
-    let room = Primitive::Cuboid { min: scene.room.min.0, max: scene.room.max.0 };
-    let mut best: Option<(f64, V3, Surface)> = room.intersect(o, d).map(|h| (h.t, h.normal, Surface::Room));
+fn nearest(
+    scene: &Scene,
+    o: Vector3<f64>,
+    d: Vector3<f64>,
+    mut unoccluded: impl FnMut(usize),
+) -> Option<(f64, Vector3<f64>, Surface)> {
+    let room = Primitive::Cuboid { min: scene.room.min.into(), max: scene.room.max.into() };
+    let mut best: Option<(f64, Vector3<f64>, Surface)> = room.intersect(o, d).map(|h| (h.t, h.normal, Surface::Room));
     for (i, part) in scene.table.parts.iter().enumerate() {
         if let Some(h) = part.shape.intersect(o, d)
             && best.is_none_or(|b| h.t < b.0)
@@ -88,7 +95,7 @@ fn nearest(scene: &Scene, o: V3, d: V3, mut unoccluded: impl FnMut(usize)) -> Op
                 unoccluded(i);
             }
             if best.is_none_or(|b| h.t < b.0) {
-                best = Some((h.t, obj.rotation.apply(h.normal), Surface::Object(i)));
+                best = Some((h.t, apply(&obj.rotation, &h.normal), Surface::Object(i)));
             }
         }
     }
@@ -96,7 +103,7 @@ fn nearest(scene: &Scene, o: V3, d: V3, mut unoccluded: impl FnMut(usize)) -> Op
 }
 
 /// Whether anything but the room blocks the segment from `p` to the light.
-fn in_shadow(scene: &Scene, p: V3) -> bool {
+fn in_shadow(scene: &Scene, p: Vector3<f64>) -> bool {
     let d = scene.light.position - p;
     let blocks = |h: Option<Hit>| h.is_some_and(|h| h.t < 1.0);
     scene.table.parts.iter().any(|s| blocks(s.shape.intersect(p, d)))
@@ -105,10 +112,10 @@ fn in_shadow(scene: &Scene, p: V3) -> bool {
 
 /// The world direction of the ray through pixel `(u, v)`, scaled so that its camera-z
 /// component is 1.
-pub fn pixel_ray(scene: &Scene, u: u32, v: u32) -> V3 {
+pub fn pixel_ray(scene: &Scene, u: u32, v: u32) -> Vector3<f64> {
     let c = &scene.camera;
-    let cam = V3::new((u as f64 - c.cx) / c.fx, (v as f64 - c.cy) / c.fy, 1.0);
-    scene.pose.rotation.apply_transposed(cam)
+    let cam = Vector3::new((u as f64 - c.cx) / c.fx, (v as f64 - c.cy) / c.fy, 1.0);
+    apply_transposed(&scene.pose.rotation, &cam)
 }
 
 /// Visible pixels per object (labels only, no shading): what scene generation uses to drop
@@ -150,9 +157,9 @@ pub fn render(scene: &Scene) -> Render {
                 continue;
             };
             let p = o + d * t;
-            let (material, tex_point): (&Material, V3) = match surface {
+            let (material, tex_point): (&Material, Vector3<f64>) = match surface {
                 Surface::Room => {
-                    let m = match normal.z() {
+                    let m = match normal.z {
                         z if z < -0.5 => &scene.room.floor,
                         z if z > 0.5 => &scene.room.ceiling,
                         _ => &scene.room.walls,
@@ -169,13 +176,13 @@ pub fn render(scene: &Scene) -> Render {
                         None => [u, v, u + 1, v + 1],
                         Some(b) => [b[0].min(u), b[1].min(v), b[2].max(u + 1), b[3].max(v + 1)],
                     });
-                    (&obj.material, obj.rotation.apply_transposed(p - obj.position))
+                    (&obj.material, apply_transposed(&obj.rotation, &(p - obj.position)))
                 }
             };
             out.depth_m[i] = t;
-            let n = if normal.dot(d) > 0.0 { -normal } else { normal };
+            let n = if normal.dot(&d) > 0.0 { -normal } else { normal };
             let to_light = light.position - p;
-            let mut lambert = (n.dot(to_light) / to_light.norm()).max(0.0);
+            let mut lambert = (n.dot(&to_light) / to_light.norm()).max(0.0);
             if lambert > 0.0 && in_shadow(scene, p + n * 1e-6) {
                 lambert = 0.0;
             }
@@ -183,7 +190,7 @@ pub fn render(scene: &Scene) -> Render {
             let albedo = material.albedo(tex_point);
             for k in 0..3 {
                 // Gamma 2 (a square root: exact in IEEE arithmetic, unlike powf).
-                let c = (albedo.0[k] * shade).clamp(0.0, 1.0).sqrt();
+                let c = (albedo[k] * shade).clamp(0.0, 1.0).sqrt();
                 out.color[3 * i + k] = (c * 255.0 + 0.5).floor() as u8;
             }
         }

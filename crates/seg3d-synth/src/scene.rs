@@ -5,12 +5,13 @@
 //! z = `table.height`. The camera looks at a point on the table top from `distance` metres, from
 //! an azimuth around the table's front (-y) side and an elevation above the table plane.
 
+use seg3d_core::nalgebra::{Matrix3, Vector3};
 use seg3d_core::{Camera, DepthKind};
 use serde::{Deserialize, Serialize};
 
 use crate::classes::{Dimensions, ObjectClass, SizeMode};
 use crate::error::{Result, SynthError};
-use crate::math::{M3, V3, sin_cos_deg};
+use crate::exact::{apply, normalized, rot_z, sin_cos_deg};
 use crate::shapes::Primitive;
 use crate::texture::Material;
 
@@ -169,23 +170,26 @@ impl SceneConfig {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CameraPose {
     /// Centre of projection, world frame, metres.
-    pub position: V3,
+    pub position: Vector3<f64>,
     /// World-to-camera rotation.
-    pub rotation: M3,
+    pub rotation: Matrix3<f64>,
 }
 
 impl CameraPose {
     /// A camera at `eye` looking at `target`, with world z up (the image's "up").
-    pub fn look_at(eye: V3, target: V3) -> CameraPose {
-        let forward = (target - eye).normalized();
-        let right = forward.cross(V3::new(0.0, 0.0, 1.0)).normalized();
-        let down = forward.cross(right);
-        CameraPose { position: eye, rotation: M3::from_rows(right, down, forward) }
+    pub fn look_at(eye: Vector3<f64>, target: Vector3<f64>) -> CameraPose {
+        let forward = normalized(&(target - eye));
+        let right = normalized(&forward.cross(&Vector3::new(0.0, 0.0, 1.0)));
+        let down = forward.cross(&right);
+        CameraPose {
+            position: eye,
+            rotation: Matrix3::from_rows(&[right.transpose(), down.transpose(), forward.transpose()]),
+        }
     }
 
     /// A world point in the camera frame.
-    pub fn to_camera(&self, p: V3) -> V3 {
-        self.rotation.apply(p - self.position)
+    pub fn to_camera(&self, p: Vector3<f64>) -> Vector3<f64> {
+        apply(&self.rotation, &(p - self.position))
     }
 }
 
@@ -202,9 +206,9 @@ pub struct Slab {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Room {
     /// Floor corner, world frame.
-    pub min: V3,
+    pub min: Vector3<f64>,
     /// Ceiling corner, world frame.
-    pub max: V3,
+    pub max: Vector3<f64>,
     /// Floor surface.
     pub floor: Material,
     /// Wall surface.
@@ -228,7 +232,7 @@ pub struct Table {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Light {
     /// World position.
-    pub position: V3,
+    pub position: Vector3<f64>,
     /// Ambient share of the brightness.
     pub ambient: f64,
     /// Diffuse share (at normal incidence).
@@ -245,11 +249,11 @@ pub struct Object {
     /// Full dimensions.
     pub dims: Dimensions,
     /// Centre of the base (on the table top), world frame.
-    pub position: V3,
+    pub position: Vector3<f64>,
     /// Rotation about the vertical axis, degrees.
     pub yaw_deg: f64,
     /// Local-to-world rotation.
-    pub rotation: M3,
+    pub rotation: Matrix3<f64>,
     /// The shape, local frame.
     pub primitives: Vec<Primitive>,
     /// Surface.
@@ -265,19 +269,19 @@ impl Object {
         class: ObjectClass,
         dims: Dimensions,
         primitives: Vec<Primitive>,
-        position: V3,
+        position: Vector3<f64>,
         yaw_deg: f64,
         material: Material,
     ) -> Object {
         let (s, c) = sin_cos_deg(yaw_deg);
-        let half = V3::new(dims.width, dims.depth, dims.height) * 0.5;
+        let half = Vector3::new(dims.width, dims.depth, dims.height) * 0.5;
         Object {
             id,
             class,
             dims,
             position,
             yaw_deg,
-            rotation: M3::rot_z(c, s),
+            rotation: rot_z(c, s),
             primitives,
             material,
             bound: (dims.height / 2.0, half.norm() * (1.0 + 1e-9) + 1e-9),
@@ -285,8 +289,8 @@ impl Object {
     }
 
     /// The centre of the object's full bounding box, world frame.
-    pub fn center(&self) -> V3 {
-        self.position + self.rotation.apply(V3::new(0.0, 0.0, self.dims.height / 2.0))
+    pub fn center(&self) -> Vector3<f64> {
+        self.position + apply(&self.rotation, &Vector3::new(0.0, 0.0, self.dims.height / 2.0))
     }
 }
 
@@ -304,7 +308,7 @@ pub struct Scene {
     /// Elevation above the table plane, degrees.
     pub elevation_deg: f64,
     /// The point looked at, world frame.
-    pub target: V3,
+    pub target: Vector3<f64>,
     /// The room.
     pub room: Room,
     /// The table.

@@ -5,9 +5,10 @@
 //! `t` is the depth along the camera's optical axis, and a rigid transform into the local frame
 //! keeps `t`.
 
+use seg3d_core::nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::math::V3;
+use crate::exact::normalized;
 
 /// Hits closer than this (in units of `t`) are ignored, so a shadow ray does not hit the surface
 /// it starts on.
@@ -74,10 +75,10 @@ pub struct Hit {
     /// Ray parameter.
     pub t: f64,
     /// Outward unit normal.
-    pub normal: V3,
+    pub normal: Vector3<f64>,
 }
 
-fn keep(best: &mut Option<Hit>, t: f64, normal: impl FnOnce() -> V3) {
+fn keep(best: &mut Option<Hit>, t: f64, normal: impl FnOnce() -> Vector3<f64>) {
     if t > EPS && t.is_finite() && best.is_none_or(|b| t < b.t) {
         *best = Some(Hit { t, normal: normal() });
     }
@@ -105,7 +106,7 @@ fn quadratic(a: f64, b: f64, c: f64) -> Option<(f64, f64)> {
 
 impl Primitive {
     /// The nearest hit with `t > EPS`.
-    pub fn intersect(&self, o: V3, d: V3) -> Option<Hit> {
+    pub fn intersect(&self, o: Vector3<f64>, d: Vector3<f64>) -> Option<Hit> {
         let mut best = None;
         match *self {
             Primitive::Cuboid { min, max } => {
@@ -114,14 +115,14 @@ impl Primitive {
                 let mut near_axis = (0, 0.0);
                 let mut far_axis = (0, 0.0);
                 for k in 0..3 {
-                    if d.0[k] == 0.0 {
-                        if o.0[k] < min[k] || o.0[k] > max[k] {
+                    if d[k] == 0.0 {
+                        if o[k] < min[k] || o[k] > max[k] {
                             return None;
                         }
                         continue;
                     }
-                    let inv = 1.0 / d.0[k];
-                    let (mut t0, mut t1) = ((min[k] - o.0[k]) * inv, (max[k] - o.0[k]) * inv);
+                    let inv = 1.0 / d[k];
+                    let (mut t0, mut t1) = ((min[k] - o[k]) * inv, (max[k] - o[k]) * inv);
                     let (mut s0, mut s1) = (-1.0, 1.0);
                     if t0 > t1 {
                         std::mem::swap(&mut t0, &mut t1);
@@ -142,7 +143,7 @@ impl Primitive {
                 let axis_normal = |(k, s): (usize, f64)| {
                     let mut n = [0.0; 3];
                     n[k] = s;
-                    V3(n)
+                    Vector3::from(n)
                 };
                 keep(&mut best, t_near, || axis_normal(near_axis));
                 if best.is_none() {
@@ -158,8 +159,8 @@ impl Primitive {
                 caps(&mut best, o, d, z0, r0, z1, r1);
             }
             Primitive::Sphere { radius, cz } => {
-                let oc = o - V3::new(0.0, 0.0, cz);
-                if let Some((t0, t1)) = quadratic(d.dot(d), 2.0 * oc.dot(d), oc.dot(oc) - radius * radius) {
+                let oc = o - Vector3::new(0.0, 0.0, cz);
+                if let Some((t0, t1)) = quadratic(d.dot(&d), 2.0 * oc.dot(&d), oc.dot(&oc) - radius * radius) {
                     for t in [t0, t1] {
                         keep(&mut best, t, || (oc + d * t) * (1.0 / radius));
                     }
@@ -168,12 +169,12 @@ impl Primitive {
             Primitive::HorizontalCylinder { radius, y0, y1, cz } => {
                 // In the frame (x, z - cz, y) the axis is the z axis: a plain cylinder there.
                 // The coordinate swap keeps distances, so t is unchanged; normals swap back.
-                let to_axis = |v: V3, dz: f64| V3::new(v.x(), v.z() - dz, v.y());
+                let to_axis = |v: Vector3<f64>, dz: f64| Vector3::new(v.x, v.z - dz, v.y);
                 let (oa, da) = (to_axis(o, cz), to_axis(d, 0.0));
                 side_hits(&mut best, oa, da, radius, 0.0, y0, y1);
                 caps(&mut best, oa, da, y0, radius, y1, radius);
                 if let Some(h) = &mut best {
-                    h.normal = V3::new(h.normal.x(), h.normal.z(), h.normal.y());
+                    h.normal = Vector3::new(h.normal.x, h.normal.z, h.normal.y);
                 }
             }
         }
@@ -196,32 +197,32 @@ impl Primitive {
 }
 
 /// Hits on the side of a cylinder or frustum about z: radius `r0 + k (z - z0)` for z in [z0, z1].
-fn side_hits(best: &mut Option<Hit>, o: V3, d: V3, r0: f64, k: f64, z0: f64, z1: f64) {
-    let q = r0 + k * (o.z() - z0);
-    let p = k * d.z();
-    let a = d.x() * d.x() + d.y() * d.y() - p * p;
-    let b = 2.0 * (o.x() * d.x() + o.y() * d.y() - q * p);
-    let c = o.x() * o.x() + o.y() * o.y() - q * q;
+fn side_hits(best: &mut Option<Hit>, o: Vector3<f64>, d: Vector3<f64>, r0: f64, k: f64, z0: f64, z1: f64) {
+    let q = r0 + k * (o.z - z0);
+    let p = k * d.z;
+    let a = d.x * d.x + d.y * d.y - p * p;
+    let b = 2.0 * (o.x * d.x + o.y * d.y - q * p);
+    let c = o.x * o.x + o.y * o.y - q * q;
     let Some((t0, t1)) = quadratic(a, b, c) else { return };
     for t in [t0, t1] {
         let h = o + d * t;
-        let r = r0 + k * (h.z() - z0);
-        if h.z() >= z0 && h.z() <= z1 && r > 0.0 {
-            keep(best, t, || V3::new(h.x(), h.y(), -r * k).normalized());
+        let r = r0 + k * (h.z - z0);
+        if h.z >= z0 && h.z <= z1 && r > 0.0 {
+            keep(best, t, || normalized(&Vector3::new(h.x, h.y, -r * k)));
         }
     }
 }
 
 /// Hits on the bottom (radius `ra` at `za`) and top (radius `rb` at `zb`) discs.
-fn caps(best: &mut Option<Hit>, o: V3, d: V3, za: f64, ra: f64, zb: f64, rb: f64) {
-    if d.z() == 0.0 {
+fn caps(best: &mut Option<Hit>, o: Vector3<f64>, d: Vector3<f64>, za: f64, ra: f64, zb: f64, rb: f64) {
+    if d.z == 0.0 {
         return;
     }
     for (z, r, nz) in [(za, ra, -1.0), (zb, rb, 1.0)] {
-        let t = (z - o.z()) / d.z();
+        let t = (z - o.z) / d.z;
         let h = o + d * t;
-        if h.x() * h.x() + h.y() * h.y() <= r * r {
-            keep(best, t, || V3::new(0.0, 0.0, nz));
+        if h.x * h.x + h.y * h.y <= r * r {
+            keep(best, t, || Vector3::new(0.0, 0.0, nz));
         }
     }
 }
@@ -232,14 +233,14 @@ mod tests {
 
     #[test]
     fn each_primitive_is_hit_where_expected() {
-        let o = V3::new(0.0, -2.0, 0.05);
-        let d = V3::new(0.0, 1.0, 0.0);
+        let o = Vector3::new(0.0, -2.0, 0.05);
+        let d = Vector3::new(0.0, 1.0, 0.0);
         let cuboid = Primitive::Cuboid { min: [-0.1, -0.2, 0.0], max: [0.1, 0.2, 0.1] };
         let h = cuboid.intersect(o, d).unwrap();
-        assert!((h.t - 1.8).abs() < 1e-12 && h.normal == V3::new(0.0, -1.0, 0.0));
+        assert!((h.t - 1.8).abs() < 1e-12 && h.normal == Vector3::new(0.0, -1.0, 0.0));
         let cyl = Primitive::Cylinder { radius: 0.05, z0: 0.0, z1: 0.1 };
         let h = cyl.intersect(o, d).unwrap();
-        assert!((h.t - 1.95).abs() < 1e-12 && (h.normal - V3::new(0.0, -1.0, 0.0)).norm() < 1e-12);
+        assert!((h.t - 1.95).abs() < 1e-12 && (h.normal - Vector3::new(0.0, -1.0, 0.0)).norm() < 1e-12);
         let sphere = Primitive::Sphere { radius: 0.05, cz: 0.05 };
         let h = sphere.intersect(o, d).unwrap();
         assert!((h.t - 1.95).abs() < 1e-12);
@@ -248,13 +249,13 @@ mod tests {
         let h = cone.intersect(o, d).unwrap();
         assert!((h.t - 1.95).abs() < 1e-12, "{}", h.t);
         let s = std::f64::consts::FRAC_1_SQRT_2;
-        assert!((h.normal - V3::new(0.0, -s, s)).norm() < 1e-12, "{:?}", h.normal);
+        assert!((h.normal - Vector3::new(0.0, -s, s)).norm() < 1e-12, "{:?}", h.normal);
         // From above: the top cap.
-        let h = cyl.intersect(V3::new(0.01, 0.0, 1.0), V3::new(0.0, 0.0, -1.0)).unwrap();
-        assert!((h.t - 0.9).abs() < 1e-12 && h.normal == V3::new(0.0, 0.0, 1.0));
+        let h = cyl.intersect(Vector3::new(0.01, 0.0, 1.0), Vector3::new(0.0, 0.0, -1.0)).unwrap();
+        assert!((h.t - 0.9).abs() < 1e-12 && h.normal == Vector3::new(0.0, 0.0, 1.0));
         // Misses.
-        assert!(cyl.intersect(V3::new(0.06, -2.0, 0.05), d).is_none());
-        assert!(cuboid.intersect(V3::new(0.0, -2.0, 0.2), d).is_none());
+        assert!(cyl.intersect(Vector3::new(0.06, -2.0, 0.05), d).is_none());
+        assert!(cuboid.intersect(Vector3::new(0.0, -2.0, 0.2), d).is_none());
         assert!(sphere.intersect(o, -d).is_none());
     }
 
@@ -264,31 +265,31 @@ mod tests {
         let disc = Primitive::HorizontalCylinder { radius: 0.1, y0: -0.02, y1: 0.02, cz: 0.1 };
         assert_eq!(disc.bounds(), ([-0.1, -0.02, 0.0], [0.1, 0.02, 0.2]));
         // Along its axis (from -y): the front face at y = -0.02, normal -y.
-        let h = disc.intersect(V3::new(0.03, -2.0, 0.15), V3::new(0.0, 1.0, 0.0)).unwrap();
-        assert!((h.t - 1.98).abs() < 1e-12 && h.normal == V3::new(0.0, -1.0, 0.0), "{h:?}");
+        let h = disc.intersect(Vector3::new(0.03, -2.0, 0.15), Vector3::new(0.0, 1.0, 0.0)).unwrap();
+        assert!((h.t - 1.98).abs() < 1e-12 && h.normal == Vector3::new(0.0, -1.0, 0.0), "{h:?}");
         // Just outside the rim (x² + (z - cz)² > r²): a miss.
-        assert!(disc.intersect(V3::new(0.08, -2.0, 0.17), V3::new(0.0, 1.0, 0.0)).is_none());
+        assert!(disc.intersect(Vector3::new(0.08, -2.0, 0.17), Vector3::new(0.0, 1.0, 0.0)).is_none());
         // From above: the top of the rim at z = 0.2, normal +z.
-        let h = disc.intersect(V3::new(0.0, 0.01, 1.0), V3::new(0.0, 0.0, -1.0)).unwrap();
-        assert!((h.t - 0.8).abs() < 1e-12 && (h.normal - V3::new(0.0, 0.0, 1.0)).norm() < 1e-12, "{h:?}");
+        let h = disc.intersect(Vector3::new(0.0, 0.01, 1.0), Vector3::new(0.0, 0.0, -1.0)).unwrap();
+        assert!((h.t - 0.8).abs() < 1e-12 && (h.normal - Vector3::new(0.0, 0.0, 1.0)).norm() < 1e-12, "{h:?}");
         // From +x at the axis height: the rim at x = 0.1, normal +x.
-        let h = disc.intersect(V3::new(1.0, 0.0, 0.1), V3::new(-1.0, 0.0, 0.0)).unwrap();
-        assert!((h.t - 0.9).abs() < 1e-12 && (h.normal - V3::new(1.0, 0.0, 0.0)).norm() < 1e-12, "{h:?}");
+        let h = disc.intersect(Vector3::new(1.0, 0.0, 0.1), Vector3::new(-1.0, 0.0, 0.0)).unwrap();
+        assert!((h.t - 0.9).abs() < 1e-12 && (h.normal - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-12, "{h:?}");
         // From +x but beside the disc (|y| > 0.02): a miss.
-        assert!(disc.intersect(V3::new(1.0, 0.03, 0.1), V3::new(-1.0, 0.0, 0.0)).is_none());
+        assert!(disc.intersect(Vector3::new(1.0, 0.03, 0.1), Vector3::new(-1.0, 0.0, 0.0)).is_none());
         // At 45 degrees in the x-z plane, through the axis: the rim, at distance r from it.
         let s = std::f64::consts::FRAC_1_SQRT_2;
-        let o = V3::new(1.0, 0.0, 1.1);
-        let h = disc.intersect(o, V3::new(-1.0, 0.0, -1.0)).unwrap();
-        let p = o + V3::new(-1.0, 0.0, -1.0) * h.t;
-        assert!((V3::new(p.x(), 0.0, p.z() - 0.1).norm() - 0.1).abs() < 1e-12, "{p:?}");
-        assert!((h.normal - V3::new(s, 0.0, s)).norm() < 1e-12, "{h:?}");
+        let o = Vector3::new(1.0, 0.0, 1.1);
+        let h = disc.intersect(o, Vector3::new(-1.0, 0.0, -1.0)).unwrap();
+        let p = o + Vector3::new(-1.0, 0.0, -1.0) * h.t;
+        assert!((Vector3::new(p.x, 0.0, p.z - 0.1).norm() - 0.1).abs() < 1e-12, "{p:?}");
+        assert!((h.normal - Vector3::new(s, 0.0, s)).norm() < 1e-12, "{h:?}");
     }
 
     #[test]
     fn from_inside_a_cuboid_the_far_face_is_hit() {
         let room = Primitive::Cuboid { min: [-3.0, -3.0, 0.0], max: [3.0, 3.0, 2.5] };
-        let h = room.intersect(V3::new(0.0, 0.0, 1.0), V3::new(0.0, 2.0, 0.0)).unwrap();
-        assert!((h.t - 1.5).abs() < 1e-12 && h.normal == V3::new(0.0, 1.0, 0.0));
+        let h = room.intersect(Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 2.0, 0.0)).unwrap();
+        assert!((h.t - 1.5).abs() < 1e-12 && h.normal == Vector3::new(0.0, 1.0, 0.0));
     }
 }

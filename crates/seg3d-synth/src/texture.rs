@@ -1,9 +1,9 @@
 //! Surface colours: a base colour with an optional second colour in stripes or a checker
 //! pattern, plus a fine "grain" (hashed per 5 mm cell) so that surfaces are not flat colour.
 
+use seg3d_core::nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::math::V3;
 use crate::rng::{Rng, splitmix64};
 
 /// How the two colours of a material are laid out, in the surface's own coordinates (local
@@ -47,20 +47,20 @@ impl Material {
     }
 
     /// The albedo at surface point `p` (pattern coordinates).
-    pub fn albedo(&self, p: V3) -> V3 {
+    pub fn albedo(&self, p: Vector3<f64>) -> Vector3<f64> {
         let second = match self.pattern {
             Pattern::Solid => false,
-            Pattern::Stripes { axis, period } => (p.0[axis] / period * 2.0).floor().rem_euclid(2.0) != 0.0,
+            Pattern::Stripes { axis, period } => (p[axis] / period * 2.0).floor().rem_euclid(2.0) != 0.0,
             Pattern::Checker { period } => {
-                let s: f64 = p.0.iter().map(|c| (c / period).floor()).sum();
+                let s: f64 = p.iter().map(|c| (c / period).floor()).sum();
                 s.rem_euclid(2.0) != 0.0
             }
         };
         let c = if second { self.second } else { self.base };
-        let cell = p.0.map(|c| (c * 200.0).floor() as i64 as u64);
+        let cell = <[f64; 3]>::from(p).map(|c| (c * 200.0).floor() as i64 as u64);
         let h = splitmix64(cell[0] ^ splitmix64(cell[1] ^ splitmix64(cell[2])));
         let g = 1.0 + self.grain * ((h >> 11) as f64 * (2.0 / (1u64 << 53) as f64) - 1.0);
-        V3(c.map(|x| (x * g).clamp(0.0, 1.0)))
+        Vector3::from(c.map(|x| (x * g).clamp(0.0, 1.0)))
     }
 }
 
@@ -108,11 +108,11 @@ mod tests {
             pattern: Pattern::Stripes { axis: 0, period: 0.1 },
             grain: 0.05,
         };
-        let a = m.albedo(V3::new(0.01, 0.0, 0.0));
-        let b = m.albedo(V3::new(0.06, 0.0, 0.0));
-        assert!((a.x() - 0.5).abs() <= 0.025 + 1e-12 && (b.x() - 0.1).abs() <= 0.005 + 1e-12);
+        let a = m.albedo(Vector3::new(0.01, 0.0, 0.0));
+        let b = m.albedo(Vector3::new(0.06, 0.0, 0.0));
+        assert!((a.x - 0.5).abs() <= 0.025 + 1e-12 && (b.x - 0.1).abs() <= 0.005 + 1e-12);
         let c = Material { pattern: Pattern::Checker { period: 0.1 }, ..m };
-        assert_ne!(c.albedo(V3::new(0.05, 0.05, 0.05)).x() > 0.3, c.albedo(V3::new(0.15, 0.05, 0.05)).x() > 0.3);
+        assert_ne!(c.albedo(Vector3::new(0.05, 0.05, 0.05)).x > 0.3, c.albedo(Vector3::new(0.15, 0.05, 0.05)).x > 0.3);
         assert_eq!(hsv(0.0, 1.0, 1.0), [1.0, 0.0, 0.0]);
         assert_eq!(hsv(2.0, 1.0, 1.0), [0.0, 1.0, 0.0]);
     }

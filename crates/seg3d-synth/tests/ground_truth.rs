@@ -23,9 +23,9 @@
 
 mod common;
 
+use seg3d_core::nalgebra::Vector3;
 use seg3d_lift::Measurements;
 use seg3d_synth::classes::{Dimensions, ObjectClass};
-use seg3d_synth::math::V3;
 use seg3d_synth::scene::Object;
 use seg3d_synth::texture::Material;
 use seg3d_synth::{Primitive, frame_of, synthesize};
@@ -111,34 +111,34 @@ fn table_pixels_have_the_analytic_ray_plane_depth() {
 
 /// Signed distance from a local-frame point to a primitive's surface (exact for cuboids,
 /// cylinders and spheres; for a frustum the distance across its side, which is exact near it).
-fn sdf(p: &Primitive, q: V3) -> f64 {
+fn sdf(p: &Primitive, q: Vector3<f64>) -> f64 {
     let box_sdf = |d: [f64; 3]| {
         let outside = d.iter().map(|x| x.max(0.0).powi(2)).sum::<f64>().sqrt();
         outside + d[0].max(d[1]).max(d[2]).min(0.0)
     };
     match *p {
         Primitive::Cuboid { min, max } => {
-            box_sdf([0, 1, 2].map(|k| (q.0[k] - (min[k] + max[k]) / 2.0).abs() - (max[k] - min[k]) / 2.0))
+            box_sdf([0, 1, 2].map(|k| (q[k] - (min[k] + max[k]) / 2.0).abs() - (max[k] - min[k]) / 2.0))
         }
         Primitive::Cylinder { radius, z0, z1 } => {
-            let rxy = (q.x() * q.x() + q.y() * q.y()).sqrt();
+            let rxy = (q.x * q.x + q.y * q.y).sqrt();
             let dr = rxy - radius;
-            let dz = (q.z() - (z0 + z1) / 2.0).abs() - (z1 - z0) / 2.0;
+            let dz = (q.z - (z0 + z1) / 2.0).abs() - (z1 - z0) / 2.0;
             (dr.max(0.0).powi(2) + dz.max(0.0).powi(2)).sqrt() + dr.max(dz).min(0.0)
         }
         Primitive::Frustum { r0, r1, z0, z1 } => {
             let k = (r1 - r0) / (z1 - z0);
-            let rz = r0 + k * (q.z().clamp(z0, z1) - z0);
-            let rxy = (q.x() * q.x() + q.y() * q.y()).sqrt();
+            let rz = r0 + k * (q.z.clamp(z0, z1) - z0);
+            let rxy = (q.x * q.x + q.y * q.y).sqrt();
             let dr = (rxy - rz) / (1.0 + k * k).sqrt();
-            let dz = (q.z() - (z0 + z1) / 2.0).abs() - (z1 - z0) / 2.0;
+            let dz = (q.z - (z0 + z1) / 2.0).abs() - (z1 - z0) / 2.0;
             (dr.max(0.0).powi(2) + dz.max(0.0).powi(2)).sqrt() + dr.max(dz).min(0.0)
         }
-        Primitive::Sphere { radius, cz } => (q - V3::new(0.0, 0.0, cz)).norm() - radius,
+        Primitive::Sphere { radius, cz } => (q - Vector3::new(0.0, 0.0, cz)).norm() - radius,
         Primitive::HorizontalCylinder { radius, y0, y1, cz } => {
-            let rxz = (q.x() * q.x() + (q.z() - cz) * (q.z() - cz)).sqrt();
+            let rxz = (q.x * q.x + (q.z - cz) * (q.z - cz)).sqrt();
             let dr = rxz - radius;
-            let dy = (q.y() - (y0 + y1) / 2.0).abs() - (y1 - y0) / 2.0;
+            let dy = (q.y - (y0 + y1) / 2.0).abs() - (y1 - y0) / 2.0;
             (dr.max(0.0).powi(2) + dy.max(0.0).powi(2)).sqrt() + dr.max(dy).min(0.0)
         }
     }
@@ -185,7 +185,7 @@ fn worst_distance_from_the_surface(tmp: &std::path::Path, frames: &[seg3d_synth:
                 let d = [p[0] as f64 - c[0], p[1] as f64 - c[1], p[2] as f64 - c[2]];
                 // local = Rc^T (p - c) + (0, 0, h / 2)
                 let l: Vec<f64> = (0..3).map(|k| (0..3).map(|j| rc[j][k] * d[j]).sum()).collect();
-                let q = V3::new(l[0], l[1], l[2] + o.dimensions_m.height / 2.0);
+                let q = Vector3::new(l[0], l[1], l[2] + o.dimensions_m.height / 2.0);
                 let dist = o.shape.iter().map(|s| sdf(s, q)).fold(f64::INFINITY, f64::min);
                 worst = worst.max(dist.abs());
             }
@@ -224,14 +224,16 @@ fn lifting_the_true_masks_gives_the_true_sizes_within_1_mm() {
     // A face-on box whose front face is exactly 1 m away (so its depth is exactly 1000 mm).
     let (dims, prims) = cuboid(0.2003, 0.1, 0.1207);
     cases.push((
-        Object::new(1, ObjectClass::Box, dims, prims, V3::new(0.0, 0.05, eye_h - 0.1207 / 2.0), 0.0, material),
+        Object::new(1, ObjectClass::Box, dims, prims, Vector3::new(0.0, 0.05, eye_h - 0.1207 / 2.0), 0.0, material),
         1.05,
     ));
     let (r, h) = (0.04, 0.1013);
     let cup = vec![Primitive::Cylinder { radius: r, z0: 0.0, z1: h }];
     let dims = Dimensions { width: 2.0 * r, height: h, depth: 2.0 * r };
-    cases
-        .push((Object::new(1, ObjectClass::Cup, dims, cup, V3::new(0.0, 0.04, eye_h - h / 2.0), 17.0, material), 1.04));
+    cases.push((
+        Object::new(1, ObjectClass::Cup, dims, cup, Vector3::new(0.0, 0.04, eye_h - h / 2.0), 17.0, material),
+        1.04,
+    ));
     let (r, rn, h) = (0.035, 0.013, 0.2201);
     let bottle = vec![
         Primitive::Cylinder { radius: r, z0: 0.0, z1: 0.6 * h },
@@ -240,13 +242,14 @@ fn lifting_the_true_masks_gives_the_true_sizes_within_1_mm() {
     ];
     let dims = Dimensions { width: 2.0 * r, height: h, depth: 2.0 * r };
     cases.push((
-        Object::new(1, ObjectClass::Bottle, dims, bottle, V3::new(0.0, 0.035, eye_h - h / 2.0), 0.0, material),
+        Object::new(1, ObjectClass::Bottle, dims, bottle, Vector3::new(0.0, 0.035, eye_h - h / 2.0), 0.0, material),
         1.035,
     ));
     let r = 0.08;
     let dims = Dimensions { width: 2.0 * r, height: 2.0 * r, depth: 2.0 * r };
     let ball = vec![Primitive::Sphere { radius: r, cz: r }];
-    cases.push((Object::new(1, ObjectClass::Ball, dims, ball, V3::new(0.0, 0.08, eye_h - r), 0.0, material), 1.08));
+    cases
+        .push((Object::new(1, ObjectClass::Ball, dims, ball, Vector3::new(0.0, 0.08, eye_h - r), 0.0, material), 1.08));
 
     for (obj, axis_distance) in cases {
         let class = obj.class;

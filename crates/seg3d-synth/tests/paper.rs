@@ -5,8 +5,8 @@
 
 mod common;
 
+use seg3d_core::nalgebra::Vector3;
 use seg3d_synth::classes::paper_size;
-use seg3d_synth::math::V3;
 use seg3d_synth::scene::Object;
 use seg3d_synth::texture::Material;
 use seg3d_synth::{
@@ -231,7 +231,7 @@ fn a_clock_standing_face_on_lifts_to_its_diameter() {
         ObjectClass::Clock,
         dims,
         prims,
-        V3::new(0.0, t / 2.0, eye_h - r),
+        Vector3::new(0.0, t / 2.0, eye_h - r),
         0.0,
         Material::solid([0.9, 0.9, 0.85], 0.05),
     );

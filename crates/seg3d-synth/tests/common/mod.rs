@@ -5,9 +5,9 @@
 
 use std::path::Path;
 
+use seg3d_core::nalgebra::Vector3;
 use seg3d_core::{Camera, DepthImage, Instance, Mask};
 use seg3d_lift::{LiftConfig, LiftedFrame, OutlierFilter, lift_frame};
-use seg3d_synth::math::V3;
 use seg3d_synth::scene::{CameraPose, Object, Room};
 use seg3d_synth::{GroundTruth, Scene, SceneConfig, SynthConfig, SynthFrame, synthesize};
 
@@ -77,9 +77,9 @@ pub fn bare_scene(size: u32, f: f64, eye_y: f64, eye_h: f64, objects: Vec<Object
     camera.depth_scale = Some(1000.0);
     camera.depth_kind = Some(seg3d_core::DepthKind::Z);
     scene.camera = camera;
-    scene.pose = CameraPose::look_at(V3::new(0.0, eye_y, eye_h), V3::new(0.0, eye_y + 1.0, eye_h));
-    scene.target = V3::new(0.0, 0.0, eye_h);
-    scene.room = Room { min: V3::new(-6.0, -6.0, 0.0), max: V3::new(6.0, 6.0, 3.0), ..scene.room };
+    scene.pose = CameraPose::look_at(Vector3::new(0.0, eye_y, eye_h), Vector3::new(0.0, eye_y + 1.0, eye_h));
+    scene.target = Vector3::new(0.0, 0.0, eye_h);
+    scene.room = Room { min: Vector3::new(-6.0, -6.0, 0.0), max: Vector3::new(6.0, 6.0, 3.0), ..scene.room };
     scene.table.parts.clear();
     scene.objects = objects;
     scene
