@@ -10,6 +10,7 @@ mod cli;
 use std::path::{Path, PathBuf};
 
 use cli::{fails_with, json, ok, s, seg3d, text};
+use seg3d_core::nalgebra::Vector3;
 use seg3d_core::{CocoRle, RigidTransform};
 use serde_json::Value;
 
@@ -295,7 +296,7 @@ fn poses_and_extrinsics_write_world_and_robot_frames_and_bad_pose_files_fail_cle
             [0.0, 0.0, 0.0, 1.0],
         ]),
     ];
-    let robot = RigidTransform::from_quaternion([0.10, 0.0, 0.45], [-0.5, 0.5, -0.5, 0.5]).unwrap();
+    let robot = RigidTransform::from_quaternion(Vector3::new(0.10, 0.0, 0.45), [-0.5, 0.5, -0.5, 0.5]).unwrap();
     for (frame, world) in ["0000", "0001"].iter().zip(worlds) {
         let world = world.unwrap();
         let dir = out.join(frame);
@@ -320,7 +321,7 @@ fn poses_and_extrinsics_write_world_and_robot_frames_and_bad_pose_files_fail_cle
                 // scenes are within 4 m of the camera, the transforms move them by < 3 m:
                 // below 8 m, 4.8e-7 m), so 1e-6 m bounds it.
                 for (p, q) in cp.iter().zip(&fp) {
-                    let want = t.apply_point(*p);
+                    let want = t.apply_point(Vector3::from(*p));
                     for k in 0..3 {
                         assert!((want[k] - q[k]).abs() < 1e-6, "{ff}: {q:?} vs {want:?}");
                     }
@@ -332,7 +333,7 @@ fn poses_and_extrinsics_write_world_and_robot_frames_and_bad_pose_files_fail_cle
                     .map(|c| [0, 1, 2].map(|j| c[j].as_f64().unwrap()));
                 if let Some(c) = c {
                     let got = &f["instances"][k]["centroid"];
-                    let want = t.apply_point(c);
+                    let want = t.apply_point(Vector3::from(c));
                     for j in 0..3 {
                         assert!((got[j].as_f64().unwrap() - want[j]).abs() < 1e-9, "centroid {k} in {id}");
                     }
@@ -344,7 +345,7 @@ fn poses_and_extrinsics_write_world_and_robot_frames_and_bad_pose_files_fail_cle
             for (bw, bc) in d3["detections"].as_array().unwrap().iter().zip(cam_boxes["detections"].as_array().unwrap())
             {
                 let p = |b: &Value| ["x", "y", "z"].map(|k| b["bbox"]["center"]["position"][k].as_f64().unwrap());
-                let want = t.apply_point(p(bc));
+                let want = t.apply_point(Vector3::from(p(bc)));
                 let got = p(bw);
                 for j in 0..3 {
                     assert!((got[j] - want[j]).abs() < 1e-9, "box centre in {id}");

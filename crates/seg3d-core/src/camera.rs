@@ -1,6 +1,7 @@
 //! Pinhole camera with optional Brown-Conrady distortion, and the three
 //! intrinsics file formats we read.
 
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CoreError, Result};
@@ -224,18 +225,18 @@ impl Camera {
 
     /// Back-projects pixel `(u, v)` with depth `depth` metres of the given
     /// kind to a camera-frame point (x right, y down, z forward), metres.
-    pub fn back_project(&self, u: f64, v: f64, depth: f64, kind: DepthKind) -> Option<[f64; 3]> {
+    pub fn back_project(&self, u: f64, v: f64, depth: f64, kind: DepthKind) -> Option<Vector3<f64>> {
         let (xn, yn) = self.normalized(u, v)?;
         let z = match kind {
             DepthKind::Z => depth,
             DepthKind::Ray => depth / (1.0 + xn * xn + yn * yn).sqrt(),
         };
-        Some([xn * z, yn * z, z])
+        Some(Vector3::new(xn * z, yn * z, z))
     }
 
     /// Projects a camera-frame point (z > 0) to pixel coordinates, applying
     /// the distortion. `None` behind the camera.
-    pub fn project(&self, p: [f64; 3]) -> Option<(f64, f64)> {
+    pub fn project(&self, p: Vector3<f64>) -> Option<(f64, f64)> {
         if p[2].is_nan() || p[2] <= 0.0 {
             return None;
         }

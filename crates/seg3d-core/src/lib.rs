@@ -25,6 +25,7 @@ mod rle;
 mod rle_error;
 mod transform;
 mod transform_error;
+pub mod vec3_serde;
 
 pub use camera::{Camera, DepthKind, Distortion};
 pub use cloud::PointCloud;

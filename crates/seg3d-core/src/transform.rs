@@ -31,16 +31,16 @@ impl RigidTransform {
     /// From a rotation matrix (rows) and a translation; the rotation must be
     /// orthonormal within [`ROTATION_TOLERANCE`] with determinant +1. It is
     /// used as given (not re-orthonormalised), as Open3D uses it.
-    pub fn from_rotation(rows: [[f64; 3]; 3], translation: [f64; 3]) -> Result<RigidTransform, TransformError> {
+    pub fn from_rotation(rows: [[f64; 3]; 3], translation: Vector3<f64>) -> Result<RigidTransform, TransformError> {
         finite("rotation", rows.as_flattened())?;
-        finite("translation", &translation)?;
+        finite("translation", translation.as_slice())?;
         let r = Matrix3::from_fn(|i, j| rows[i][j]);
         let deviation = (r.transpose() * r - Matrix3::identity()).abs().max();
         let det = r.determinant();
         if deviation > ROTATION_TOLERANCE || det <= 0.0 {
             return Err(TransformError::NotRotation { deviation, det });
         }
-        Ok(RigidTransform { rotation: r, translation: Vector3::from(translation) })
+        Ok(RigidTransform { rotation: r, translation })
     }
 
     /// From a 4x4 homogeneous matrix (rows), as `trajectory.log` holds it.
@@ -53,14 +53,14 @@ impl RigidTransform {
             return Err(TransformError::BottomRow { row: m[3] });
         }
         let rows = [0, 1, 2].map(|i| [m[i][0], m[i][1], m[i][2]]);
-        RigidTransform::from_rotation(rows, [m[0][3], m[1][3], m[2][3]])
+        RigidTransform::from_rotation(rows, Vector3::new(m[0][3], m[1][3], m[2][3]))
     }
 
     /// From a translation and a quaternion `[qx, qy, qz, qw]` (TUM's order),
     /// which must have unit norm within [`QUATERNION_NORM_TOLERANCE`]; it is
     /// normalised before use.
-    pub fn from_quaternion(translation: [f64; 3], q: [f64; 4]) -> Result<RigidTransform, TransformError> {
-        finite("translation", &translation)?;
+    pub fn from_quaternion(translation: Vector3<f64>, q: [f64; 4]) -> Result<RigidTransform, TransformError> {
+        finite("translation", translation.as_slice())?;
         finite("quaternion", &q)?;
         let norm = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
         if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
@@ -73,7 +73,7 @@ impl RigidTransform {
             2.0 * (x * y + w * z),       1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
             2.0 * (x * z - w * y),       2.0 * (y * z + w * x),       1.0 - 2.0 * (x * x + y * y),
         );
-        Ok(RigidTransform { rotation: r, translation: Vector3::from(translation) })
+        Ok(RigidTransform { rotation: r, translation })
     }
 
     /// The rotation, rows.
@@ -82,8 +82,8 @@ impl RigidTransform {
     }
 
     /// The translation, metres.
-    pub fn translation(&self) -> [f64; 3] {
-        self.translation.into()
+    pub fn translation(&self) -> Vector3<f64> {
+        self.translation
     }
 
     /// The 4x4 homogeneous matrix, rows.
@@ -118,20 +118,20 @@ impl RigidTransform {
     }
 
     /// Maps a point.
-    pub fn apply_point(&self, p: [f64; 3]) -> [f64; 3] {
-        (self.rotation * Vector3::from(p) + self.translation).into()
+    pub fn apply_point(&self, p: Vector3<f64>) -> Vector3<f64> {
+        self.rotation * p + self.translation
     }
 
     /// Rotates a direction (no translation).
-    pub fn apply_vector(&self, v: [f64; 3]) -> [f64; 3] {
-        (self.rotation * Vector3::from(v)).into()
+    pub fn apply_vector(&self, v: Vector3<f64>) -> Vector3<f64> {
+        self.rotation * v
     }
 
     /// Maps every point of a cloud (computed in f64, stored as f32); colours
     /// and source pixels are kept.
     pub fn apply_cloud(&self, cloud: &PointCloud) -> PointCloud {
         cloud.map_points(|p| {
-            let q = self.apply_point([p[0] as f64, p[1] as f64, p[2] as f64]);
+            let q = self.apply_point(Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
             [q[0] as f32, q[1] as f32, q[2] as f32]
         })
     }
@@ -154,14 +154,14 @@ struct RawTransform {
 
 impl Serialize for RigidTransform {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        RawTransform { rotation: self.rotation(), translation: self.translation() }.serialize(s)
+        RawTransform { rotation: self.rotation(), translation: self.translation.into() }.serialize(s)
     }
 }
 
 impl<'de> Deserialize<'de> for RigidTransform {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<RigidTransform, D::Error> {
         let raw = RawTransform::deserialize(d)?;
-        RigidTransform::from_rotation(raw.rotation, raw.translation).map_err(serde::de::Error::custom)
+        RigidTransform::from_rotation(raw.rotation, Vector3::from(raw.translation)).map_err(serde::de::Error::custom)
     }
 }
 
@@ -173,8 +173,8 @@ mod tests {
     fn quaternion_matrix_inverse_and_errors() {
         // 90 degrees about z: x -> y, y -> -x.
         let h = std::f64::consts::FRAC_1_SQRT_2;
-        let t = RigidTransform::from_quaternion([1.0, 2.0, 3.0], [0.0, 0.0, h, h]).unwrap();
-        let p = t.apply_point([1.0, 0.0, 0.0]);
+        let t = RigidTransform::from_quaternion(Vector3::new(1.0, 2.0, 3.0), [0.0, 0.0, h, h]).unwrap();
+        let p = t.apply_point(Vector3::x());
         // Each entry of R is within a few ulp of 0 or 1 (2 h² = 1 - 1e-16).
         for (a, b) in p.iter().zip([1.0, 3.0, 3.0]) {
             assert!((a - b).abs() < 1e-15, "{p:?}");
@@ -188,11 +188,11 @@ mod tests {
             assert!((a - b).abs() < 1e-15, "{q:?}");
         }
         assert!(matches!(
-            RigidTransform::from_quaternion([0.0; 3], [0.0, 0.0, 0.0, 2.0]),
+            RigidTransform::from_quaternion(Vector3::zeros(), [0.0, 0.0, 0.0, 2.0]),
             Err(TransformError::QuaternionNotUnit { norm, .. }) if norm == 2.0
         ));
         assert!(matches!(
-            RigidTransform::from_quaternion([0.0; 3], [f64::NAN, 0.0, 0.0, 1.0]),
+            RigidTransform::from_quaternion(Vector3::zeros(), [f64::NAN, 0.0, 0.0, 1.0]),
             Err(TransformError::NotFinite { what: "quaternion", .. })
         ));
         let scaled = [[1.001, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]];

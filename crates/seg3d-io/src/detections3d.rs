@@ -166,7 +166,8 @@ pub struct Object3D {
 
 impl Pose {
     fn of_box(b: &OrientedBox) -> Pose {
-        let [x, y, z] = b.center();
+        let c = b.center();
+        let (x, y, z) = (c.x, c.y, c.z);
         let [qx, qy, qz, qw] = b.quaternion();
         Pose { position: Xyz { x, y, z }, orientation: Quaternion { x: qx, y: qy, z: qz, w: qw } }
     }

@@ -27,6 +27,7 @@ use serde::Deserialize;
 
 use crate::error::{IoError, Result};
 use seg3d_core::RigidTransform;
+use seg3d_core::nalgebra::Vector3;
 
 /// A fixed transform from the camera frame into a named frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -80,7 +81,7 @@ impl Extrinsics {
         };
         let camera_to_frame = match (raw.translation_m, raw.quaternion_xyzw, raw.matrix) {
             (Some(t), Some(q), None) => {
-                RigidTransform::from_quaternion(t, q).map_err(invalid("field \"quaternion_xyzw\""))?
+                RigidTransform::from_quaternion(Vector3::from(t), q).map_err(invalid("field \"quaternion_xyzw\""))?
             }
             (None, None, Some(m)) => RigidTransform::from_matrix(m).map_err(invalid("field \"matrix\""))?,
             _ => {

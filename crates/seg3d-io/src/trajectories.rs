@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{IoError, Result};
 use seg3d_core::RigidTransform;
+use seg3d_core::nalgebra::Vector3;
 
 /// The largest time difference, seconds, between a frame and the pose
 /// matched to it by default: the TUM benchmark's `associate.py` default
@@ -81,9 +82,9 @@ impl TumTrajectory {
                 return Err(pose_file_err(path, n, format!("timestamp {} is not a finite number", v[0])));
             }
             let camera_to_world =
-                RigidTransform::from_quaternion([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]).map_err(|source| {
-                    IoError::InvalidPose { path: path.to_path_buf(), location: format!("line {n}"), source }
-                })?;
+                RigidTransform::from_quaternion(Vector3::new(v[1], v[2], v[3]), [v[4], v[5], v[6], v[7]]).map_err(
+                    |source| IoError::InvalidPose { path: path.to_path_buf(), location: format!("line {n}"), source },
+                )?;
             poses.push(TimedPose { timestamp: v[0], camera_to_world, line: n });
         }
         if poses.is_empty() {

@@ -7,6 +7,7 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
+use seg3d_core::nalgebra::Vector3;
 use seg3d_core::{Camera, DepthImage, Instance, Mask, PointCloud, RigidTransform};
 use seg3d_io::{Detection3DArray, Object3D, Time};
 use seg3d_io::{Extrinsics, InstanceLabels, PlyFormat, write_mask_png, write_ply_in_frame, write_scene_ply};
@@ -174,7 +175,7 @@ fn pose() -> RigidTransform {
     let n = axis.iter().map(|a| a * a).sum::<f64>().sqrt();
     let s = (angle / 2.0).sin();
     RigidTransform::from_quaternion(
-        [0.3, -1.2, 2.0],
+        Vector3::new(0.3, -1.2, 2.0),
         [axis[0] / n * s, axis[1] / n * s, axis[2] / n * s, (angle / 2.0).cos()],
     )
     .unwrap()
@@ -212,7 +213,7 @@ fn measurements_and_boxes_move_with_the_frame() {
     let b = OrientedBox::from_obb(&cam.obb).unwrap();
     let wb = b.transformed(&t);
     let c = t.apply_point(cam.obb.center);
-    for ((a, b), w) in wb.center().iter().zip(c).zip(world.obb.center) {
+    for ((a, b), w) in wb.center().iter().zip(c.iter()).zip(world.obb.center.iter()) {
         assert!((a - b).abs() < 1e-12 && (a - w).abs() < 1e-12);
     }
     let r = wb.pose.rotation();
@@ -224,7 +225,7 @@ fn measurements_and_boxes_move_with_the_frame() {
     }
     // Camera -> world -> back is the identity (to 1e-15 relative, on 2.5 m).
     let back = t.inverse().compose(&t).apply_point(cam.centroid);
-    for (a, b) in back.iter().zip(cam.centroid) {
+    for (a, b) in back.iter().zip(cam.centroid.iter()) {
         assert!((a - b).abs() < 1e-14);
     }
 
@@ -244,8 +245,12 @@ fn keys(v: &serde_json::Value) -> BTreeSet<&str> {
 #[test]
 fn detections3d_has_the_vision_msgs_layout() {
     // A box rotated 90 degrees about z: its x axis along world y, y along -x.
-    let b = OrientedBox::new([1.0, 2.0, 0.5], [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], [0.3, 0.2, 0.1])
-        .unwrap();
+    let b = OrientedBox::new(
+        Vector3::new(1.0, 2.0, 0.5),
+        [Vector3::y(), Vector3::new(-1.0, 0.0, 0.0), Vector3::z()],
+        Vector3::new(0.3, 0.2, 0.1),
+    )
+    .unwrap();
     let stamp = Time::from_seconds(1305031102.175304).unwrap();
     let objects = vec![Object3D { id: "0".into(), class_id: "cup".into(), score: 0.875, bbox: b }];
     let array = Detection3DArray::new(stamp, "world", &objects);
@@ -323,10 +328,10 @@ fn extrinsics_files() {
         assert_eq!(a, b);
     }
     // A point 1 m in front of the camera is 1.1 m ahead of the robot, at the camera's height.
-    assert_eq!(m.camera_to_frame.apply_point([0.0, 0.0, 1.0]), [1.1, 0.0, 0.45]);
+    assert_eq!(m.camera_to_frame.apply_point(Vector3::z()), Vector3::new(1.1, 0.0, 0.45));
     // Right of the camera is the robot's -y; down is -z.
-    assert_eq!(m.camera_to_frame.apply_vector([1.0, 0.0, 0.0]), [0.0, -1.0, 0.0]);
-    assert_eq!(m.camera_to_frame.apply_vector([0.0, 1.0, 0.0]), [0.0, 0.0, -1.0]);
+    assert_eq!(m.camera_to_frame.apply_vector(Vector3::x()), Vector3::new(0.0, -1.0, 0.0));
+    assert_eq!(m.camera_to_frame.apply_vector(Vector3::y()), Vector3::new(0.0, 0.0, -1.0));
 
     let err = |text: &str| Extrinsics::parse(text, p).unwrap_err().to_string();
     assert!(err(r#"{"frame_id": "b", "translation_m": [0, 0, 0]}"#).contains("give either"));

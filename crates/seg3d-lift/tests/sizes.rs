@@ -471,7 +471,7 @@ fn the_support_plane_is_recovered_within_1mm_and_02_degrees() {
                     let angle = n.dot(&sc.top.up).clamp(-1.0, 1.0).acos().to_degrees();
                     // Height of the true contact point (the object's base) above the fitted plane.
                     let base = sc.top.base(0.0, 0.0);
-                    let offset_err = plane.height([base.x, base.y, base.z]);
+                    let offset_err = plane.height(base);
                     eprintln!(
                         "{:<28} noise {noisy:<5}: normal off by {angle:.4}°, base off by {:+.4} mm",
                         sc.name,

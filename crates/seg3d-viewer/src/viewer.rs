@@ -317,10 +317,10 @@ fn validate(scene: &ViewerScene<'_>, options: &ViewerOptions) -> Result<(Vector3
 /// The 12 edges of `b`, as 24 endpoints (x, y, z each).
 fn box_edges(b: &Obb) -> Vec<f32> {
     let corner = |i: usize| -> Vector3<f64> {
-        let mut c = v3(b.center);
+        let mut c = b.center;
         for k in 0..3 {
             let s = if i >> k & 1 == 1 { 0.5 } else { -0.5 };
-            c += v3(b.axes[k]) * (s * b.extents[k]);
+            c += b.axes[k] * (s * b.extents[k]);
         }
         c
     };
@@ -340,8 +340,8 @@ fn box_edges(b: &Obb) -> Vec<f32> {
 
 /// The middle of the box's top face, seen along `up`: where its label sits.
 fn label_anchor(b: &Obb, up: &Vector3<f64>) -> [f64; 3] {
-    let reach: f64 = (0..3).map(|k| 0.5 * b.extents[k] * v3(b.axes[k]).dot(up).abs()).sum();
-    let a = v3(b.center) + up * reach;
+    let reach: f64 = (0..3).map(|k| 0.5 * b.extents[k] * b.axes[k].dot(up).abs()).sum();
+    let a = b.center + up * reach;
     [a.x, a.y, a.z]
 }
 
@@ -405,7 +405,7 @@ fn object_text(o: &ViewerObject<'_>) -> (String, Option<String>, String) {
     let label = format!("{} {} {:.2}", o.index, o.class_name, o.score);
     let size = match (&o.size, &o.obb) {
         (Some(s), _) => Some(s.text()),
-        (None, Some(b)) => Some(format!("visible PCA box {}", fmt_extents(b.extents))),
+        (None, Some(b)) => Some(format!("visible PCA box {}", fmt_extents(b.extents.into()))),
         (None, None) => None,
     };
     let legend = match &size {
@@ -601,7 +601,11 @@ mod tests {
 
     fn obb() -> Obb {
         let (c, s) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
-        Obb { center: [0.1, -0.2, 1.5], axes: [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], extents: [0.4, 0.2, 0.1] }
+        Obb {
+            center: Vector3::new(0.1, -0.2, 1.5),
+            axes: [Vector3::new(c, 0.0, s), Vector3::new(0.0, 1.0, 0.0), Vector3::new(-s, 0.0, c)],
+            extents: Vector3::new(0.4, 0.2, 0.1),
+        }
     }
 
     #[test]
@@ -622,9 +626,9 @@ mod tests {
         }
         // Every endpoint is a corner: its offset from the centre is ±extent/2 along each axis.
         for p in e.chunks(3) {
-            let d = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - v3(b.center);
+            let d = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - b.center;
             for k in 0..3 {
-                assert!((d.dot(&v3(b.axes[k])).abs() - b.extents[k] / 2.0).abs() < 1e-6);
+                assert!((d.dot(&b.axes[k]).abs() - b.extents[k] / 2.0).abs() < 1e-6);
             }
         }
     }

@@ -331,8 +331,13 @@ fn object_rows(gt: &GroundTruth, matched: &[Option<(usize, f64)>], lifted: &Lift
                 row.mask_iou = Some(v);
                 row.points = Some(inst.cloud.len());
                 if let Some(meas) = &inst.measurements {
-                    let got =
-                        measured_dims(&meas.obb.axes, &meas.obb.extents, &o.pose.rotation_camera, d.width, d.depth);
+                    let got = measured_dims(
+                        &meas.obb.axes.map(Into::into),
+                        &meas.obb.extents.into(),
+                        &o.pose.rotation_camera,
+                        d.width,
+                        d.depth,
+                    );
                     row.visible_box_mm = Some(got.map(|v| v * 1e3));
                 }
                 match inst.size.as_ref().map(|s| (s, s.measured())) {

@@ -4,6 +4,7 @@
 //! the camera, with its sizes written beside it.
 
 use image::RgbImage;
+use seg3d_core::nalgebra::Vector3;
 use seg3d_core::{Camera, ColorImage};
 use seg3d_lift::{LiftedFrame, ObjectSize, ShapeHint};
 
@@ -12,14 +13,14 @@ use crate::render::{draw_label, palette};
 
 /// The eight corners of the measured box, camera frame: the footprint's four corners, then the
 /// same raised by the height. `None` without a footprint.
-pub fn box_corners(size: &ObjectSize) -> Option<[[f64; 3]; 8]> {
+pub fn box_corners(size: &ObjectSize) -> Option<[Vector3<f64>; 8]> {
     let f = size.footprint?;
     let n = size.support_plane.normal;
     let h = size.height.value_mm * 1e-3;
-    let mut out = [[0.0; 3]; 8];
+    let mut out = [Vector3::zeros(); 8];
     for (k, c) in f.corners_m.iter().enumerate() {
         out[k] = *c;
-        out[k + 4] = [c[0] + n[0] * h, c[1] + n[1] * h, c[2] + n[2] * h];
+        out[k + 4] = Vector3::new(c[0] + n[0] * h, c[1] + n[1] * h, c[2] + n[2] * h);
     }
     Some(out)
 }
@@ -44,25 +45,26 @@ pub fn size_label(class: &str, size: &ObjectSize) -> String {
 /// A round object's outline as polylines, camera frame: for a shape standing on the plane (an
 /// upright cylinder) the rings of its diameter at the base and at its height, joined at four
 /// places; for a sphere the great circle facing the camera. `None` without a diameter.
-pub fn round_outline(size: &ObjectSize) -> Option<Vec<Vec<[f64; 3]>>> {
+pub fn round_outline(size: &ObjectSize) -> Option<Vec<Vec<Vector3<f64>>>> {
     let d = size.diameter?;
     let r = d.value.value_mm * 0.5e-3;
-    let unit = |v: [f64; 3]| {
+    let unit = |v: Vector3<f64>| {
         let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        [v[0] / n, v[1] / n, v[2] / n]
+        Vector3::new(v[0] / n, v[1] / n, v[2] / n)
     };
-    let cross =
-        |a: [f64; 3], b: [f64; 3]| [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+    let cross = |a: Vector3<f64>, b: Vector3<f64>| {
+        Vector3::new(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+    };
     // the ring's plane is spanned by u, v, orthogonal to `axis`
-    let ring = |c: [f64; 3], axis: [f64; 3]| {
-        let helper = if axis[0].abs() < 0.9 { [1.0, 0.0, 0.0] } else { [0.0, 1.0, 0.0] };
+    let ring = |c: Vector3<f64>, axis: Vector3<f64>| {
+        let helper = if axis[0].abs() < 0.9 { Vector3::x() } else { Vector3::y() };
         let u = unit(cross(axis, helper));
         let v = cross(axis, u);
         (0..=32)
             .map(|k| {
                 let t = k as f64 * std::f64::consts::TAU / 32.0;
                 let (a, b) = (r * t.cos(), r * t.sin());
-                [c[0] + a * u[0] + b * v[0], c[1] + a * u[1] + b * v[1], c[2] + a * u[2] + b * v[2]]
+                Vector3::new(c[0] + a * u[0] + b * v[0], c[1] + a * u[1] + b * v[1], c[2] + a * u[2] + b * v[2])
             })
             .collect::<Vec<_>>()
     };
@@ -72,9 +74,9 @@ pub fn round_outline(size: &ObjectSize) -> Option<Vec<Vec<[f64; 3]>>> {
             let n = size.support_plane.normal;
             let h = size.height.value_mm * 1e-3;
             let c = d.center_m;
-            let top = [c[0] + n[0] * h, c[1] + n[1] * h, c[2] + n[2] * h];
+            let top = Vector3::new(c[0] + n[0] * h, c[1] + n[1] * h, c[2] + n[2] * h);
             let (bottom, upper) = (ring(c, n), ring(top, n));
-            let mut lines: Vec<Vec<[f64; 3]>> = (0..4).map(|q| vec![bottom[q * 8], upper[q * 8]]).collect();
+            let mut lines: Vec<Vec<Vector3<f64>>> = (0..4).map(|q| vec![bottom[q * 8], upper[q * 8]]).collect();
             lines.push(bottom);
             lines.push(upper);
             Some(lines)
@@ -112,7 +114,7 @@ pub fn size_figure(color: &ColorImage, camera: &Camera, lifted: &LiftedFrame) ->
     for inst in &lifted.instances {
         let (Some(size), color) = (&inst.size, palette(inst.index)) else { continue };
         // a box where the footprint is measured, else the round outline
-        let lines: Vec<Vec<[f64; 3]>> = match (box_corners(size), round_outline(size)) {
+        let lines: Vec<Vec<Vector3<f64>>> = match (box_corners(size), round_outline(size)) {
             (_, Some(round)) if size.shape != ShapeHint::BoxLike && size.footprint.is_none() => round,
             (Some(c), _) => EDGES.iter().map(|&(a, b)| vec![c[a], c[b]]).collect(),
             (None, Some(round)) => round,

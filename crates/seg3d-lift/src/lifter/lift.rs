@@ -423,7 +423,7 @@ impl Lifter {
         // The ring: within ring_px of the filled mask, outside every dilated mask.
         let mut ring = ring_points(ring_win, &ring_mask, &self.union, w, &point_at);
         // Only the ring near the object in 3D.
-        let c = nalgebra::Vector3::from(m.centroid);
+        let c = m.centroid;
         let radius = obj
             .cloud
             .points()

@@ -11,9 +11,11 @@ use seg3d_core::{PointCloud, RigidTransform};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Aabb {
     /// Smallest x, y, z.
-    pub min: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub min: Vector3<f64>,
     /// Largest x, y, z.
-    pub max: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub max: Vector3<f64>,
 }
 
 /// An oriented bounding box from principal component analysis.
@@ -30,11 +32,14 @@ pub struct Aabb {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Obb {
     /// Box centre, camera frame, metres.
-    pub center: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub center: Vector3<f64>,
     /// Unit axes, largest spread first.
-    pub axes: [[f64; 3]; 3],
+    #[serde(with = "seg3d_core::vec3_serde::rows3")]
+    pub axes: [Vector3<f64>; 3],
     /// Side lengths along `axes`, metres.
-    pub extents: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub extents: Vector3<f64>,
 }
 
 impl Obb {
@@ -51,7 +56,8 @@ pub struct Measurements {
     /// Number of points.
     pub point_count: usize,
     /// Mean of the points, metres.
-    pub centroid: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub centroid: Vector3<f64>,
     /// Median z, metres (mean of the two middle values for an even count).
     pub median_depth_m: f64,
     /// Axis-aligned bounds of the visible surface.
@@ -122,13 +128,9 @@ pub(crate) fn measure_points(points: &[[f32; 3]], scratch: &mut Vec<f32>) -> Opt
     let median_depth_m = crate::lifter::outlier_filter::median_in_place(scratch) as f64;
     Some(Measurements {
         point_count: points.len(),
-        centroid: [c.x, c.y, c.z],
+        centroid: c,
         median_depth_m,
-        aabb: Aabb { min, max },
-        obb: Obb {
-            center: [center.x, center.y, center.z],
-            axes: axes.map(|a| [a.x, a.y, a.z]),
-            extents: [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]],
-        },
+        aabb: Aabb { min: Vector3::from(min), max: Vector3::from(max) },
+        obb: Obb { center, axes, extents: Vector3::new(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]) },
     })
 }

@@ -1,6 +1,7 @@
 //! Measurements of a cloud expressed in another frame (world, robot), with
 //! the frame's name attached so that no output is ambiguous about it.
 
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::lifter::measure::{Aabb, Obb, measure};
@@ -13,7 +14,8 @@ pub struct FramedMeasurements {
     /// The frame the values are in (`world`, `base_link`, ...).
     pub frame_id: String,
     /// Mean of the points, metres.
-    pub centroid: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub centroid: Vector3<f64>,
     /// Axis-aligned bounds along this frame's axes (of the transformed
     /// points, so not the camera-frame box's corners).
     pub aabb: Aabb,
@@ -33,7 +35,7 @@ pub fn measure_in_frame(
     let mut min = [f64::INFINITY; 3];
     let mut max = [f64::NEG_INFINITY; 3];
     for p in cloud.points() {
-        let q = camera_to_frame.apply_point([p[0] as f64, p[1] as f64, p[2] as f64]);
+        let q = camera_to_frame.apply_point(Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64));
         for k in 0..3 {
             min[k] = min[k].min(q[k]);
             max[k] = max[k].max(q[k]);
@@ -42,7 +44,7 @@ pub fn measure_in_frame(
     Some(FramedMeasurements {
         frame_id: frame_id.into(),
         centroid: camera_to_frame.apply_point(m.centroid),
-        aabb: Aabb { min, max },
+        aabb: Aabb { min: Vector3::from(min), max: Vector3::from(max) },
         obb: m.obb.transformed(camera_to_frame),
     })
 }

@@ -1,6 +1,7 @@
 //! Oriented 3D boxes of any origin: the PCA box today, a support-plane
 //! aligned box or any other tomorrow.
 
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::lifter::measure::Obb;
@@ -16,13 +17,18 @@ pub struct OrientedBox {
     /// are the box's axes, the translation its centre.
     pub pose: RigidTransform,
     /// Side lengths along the box's axes, metres.
-    pub size: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub size: Vector3<f64>,
 }
 
 impl OrientedBox {
     /// A box from its centre, its axes (unit, orthogonal, right-handed:
     /// `axes[2] = axes[0] x axes[1]`) and its side lengths along them.
-    pub fn new(center: [f64; 3], axes: [[f64; 3]; 3], size: [f64; 3]) -> Result<OrientedBox, TransformError> {
+    pub fn new(
+        center: Vector3<f64>,
+        axes: [Vector3<f64>; 3],
+        size: Vector3<f64>,
+    ) -> Result<OrientedBox, TransformError> {
         // Rows of the rotation whose columns are the axes.
         let rows = [0, 1, 2].map(|i| [axes[0][i], axes[1][i], axes[2][i]]);
         Ok(OrientedBox { pose: RigidTransform::from_rotation(rows, center)?, size })
@@ -34,7 +40,7 @@ impl OrientedBox {
     }
 
     /// The centre.
-    pub fn center(&self) -> [f64; 3] {
+    pub fn center(&self) -> Vector3<f64> {
         self.pose.translation()
     }
 

@@ -10,6 +10,7 @@
 //! footprint's width its depth (its thickness when it stands on its edge, its diameter again
 //! when it lies flat).
 
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::lifter::measure::Obb;
@@ -82,7 +83,7 @@ impl ObjectSize {
             return Some(Obb {
                 center: add(f.center_m, n, h / 2.0),
                 axes: [f.length_axis, f.width_axis, n],
-                extents: [length * 1e-3, f.width.value_mm * 1e-3, h],
+                extents: Vector3::new(length * 1e-3, f.width.value_mm * 1e-3, h),
             });
         }
         let d = self.diameter.as_ref()?;
@@ -90,24 +91,26 @@ impl ObjectSize {
         let base = add(d.center_m, n, -self.support_plane.height(d.center_m));
         // Any horizontal axis: the camera axis least along the normal, made perpendicular to it.
         let k = (0..3).min_by(|&a, &b| n[a].abs().total_cmp(&n[b].abs())).expect("three axes");
-        let mut e = [0.0; 3];
+        let mut e = Vector3::zeros();
         e[k] = 1.0;
         let a0 = unit(cross(n, e));
         let a1 = cross(n, a0);
         let dm = d.value.value_mm * 1e-3;
-        Some(Obb { center: add(base, n, h / 2.0), axes: [a0, a1, n], extents: [dm, dm, h] })
+        Some(Obb { center: add(base, n, h / 2.0), axes: [a0, a1, n], extents: Vector3::new(dm, dm, h) })
     }
 }
 
-fn add(a: [f64; 3], b: [f64; 3], s: f64) -> [f64; 3] {
-    [a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]]
+// Written on components, in the order the outputs were made with (nalgebra's `normalize`
+// divides by the norm as `unit` does, but its cross product's order is not pinned down here).
+fn add(a: Vector3<f64>, b: Vector3<f64>, s: f64) -> Vector3<f64> {
+    Vector3::new(a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2])
 }
 
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+fn cross(a: Vector3<f64>, b: Vector3<f64>) -> Vector3<f64> {
+    Vector3::new(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 }
 
-fn unit(a: [f64; 3]) -> [f64; 3] {
+fn unit(a: Vector3<f64>) -> Vector3<f64> {
     let n = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
     a.map(|v| v / n)
 }

@@ -121,13 +121,17 @@ pub struct Footprint {
     /// The shorter side.
     pub width: SizeEstimate,
     /// Centre of the rectangle, on the plane, camera frame, metres.
-    pub center_m: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub center_m: Vector3<f64>,
     /// Unit direction of the length, in the plane.
-    pub length_axis: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub length_axis: Vector3<f64>,
     /// Unit direction of the width, in the plane (`normal x length_axis`).
-    pub width_axis: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub width_axis: Vector3<f64>,
     /// The corners, on the plane, counter-clockwise seen from above.
-    pub corners_m: [[f64; 3]; 4],
+    #[serde(with = "seg3d_core::vec3_serde::rows4")]
+    pub corners_m: [Vector3<f64>; 4],
 }
 
 /// The diameter of a round object.
@@ -138,9 +142,11 @@ pub struct Diameter {
     /// How it was measured.
     pub method: DiameterMethod,
     /// The sphere's centre; the cylinder's axis on the support plane; the disc's centre. Camera frame, metres.
-    pub center_m: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub center_m: Vector3<f64>,
     /// The cylinder's or disc's axis; for a sphere the direction from the camera to its centre.
-    pub axis: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub axis: Vector3<f64>,
 }
 
 /// Where σ(z) came from.
@@ -284,8 +290,8 @@ pub(crate) fn measure_size(input: &SizeInput<'_>) -> Result<ObjectSize, SizeErro
     let diameter = fit_d.map(|d| Diameter {
         value: SizeEstimate::new(d.value, d.pixel, d.depth, lower_bound),
         method: d.method,
-        center_m: d.center.into(),
-        axis: d.axis.into(),
+        center_m: d.center,
+        axis: d.axis,
     });
 
     // Degenerate geometry (a plane through the camera, a silhouette of a
@@ -591,7 +597,7 @@ fn footprint(candidates: &[Bounded], n: &Vector3<f64>, offset: f64, lower_bound:
     let side = |dir: &Vector3<f64>| extreme(&candidates.iter().map(|c| c.along(dir, 0.0)).collect::<Vec<_>>());
     let (l_hi, l_lo, w_hi, w_lo) = (side(&along)?, side(&-along)?, side(&across)?, side(&-across)?);
     let on_plane = |p: [f64; 2]| e1 * p[0] + e2 * p[1] - n * offset;
-    let corners = rect.corners().map(|c| on_plane(c).into());
+    let corners = rect.corners().map(on_plane);
     Some(Footprint {
         length: SizeEstimate::new(
             l_hi.value + l_lo.value,
@@ -605,9 +611,9 @@ fn footprint(candidates: &[Bounded], n: &Vector3<f64>, offset: f64, lower_bound:
             w_hi.noise + w_lo.noise,
             lower_bound,
         ),
-        center_m: on_plane(rect.center).into(),
-        length_axis: along.into(),
-        width_axis: across.into(),
+        center_m: on_plane(rect.center),
+        length_axis: along,
+        width_axis: across,
         corners_m: corners,
     })
 }

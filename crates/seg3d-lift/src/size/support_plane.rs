@@ -40,7 +40,8 @@ use crate::size::size_error::SizeError;
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SupportPlane {
     /// Unit normal, pointing to the side the object is on ("up").
-    pub normal: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub normal: Vector3<f64>,
     /// Offset, metres: the camera centre is `offset_m` above the plane.
     pub offset_m: f64,
     /// Background points the fit was given.
@@ -52,7 +53,8 @@ pub struct SupportPlane {
     /// Inlier distance after adaptation, metres.
     pub threshold_m: f64,
     /// Centroid of the inliers, metres.
-    pub centroid_m: [f64; 3],
+    #[serde(with = "seg3d_core::vec3_serde")]
+    pub centroid_m: Vector3<f64>,
     /// Standard error of the plane's height at the centroid, metres.
     pub offset_sigma_m: f64,
     /// Standard error of the normal's direction, radians.
@@ -61,7 +63,7 @@ pub struct SupportPlane {
 
 impl SupportPlane {
     /// Signed height of a camera-frame point above the plane, metres.
-    pub fn height(&self, p: [f64; 3]) -> f64 {
+    pub fn height(&self, p: Vector3<f64>) -> f64 {
         self.normal[0] * p[0] + self.normal[1] * p[1] + self.normal[2] * p[2] + self.offset_m
     }
 }
@@ -71,14 +73,12 @@ impl SupportPlane {
 /// `threshold_m` is the starting inlier distance (`size.plane_threshold_m`,
 /// or larger for a known noisy sensor).
 pub fn fit_support_plane(
-    ring: &[[f64; 3]],
-    object: &[[f64; 3]],
+    ring: &[Vector3<f64>],
+    object: &[Vector3<f64>],
     threshold_m: f64,
     config: &SizeConfig,
 ) -> Result<SupportPlane, SizeError> {
-    let ring: Vec<Vector3<f64>> = ring.iter().map(|p| Vector3::from(*p)).collect();
-    let object: Vec<Vector3<f64>> = object.iter().map(|p| Vector3::from(*p)).collect();
-    fit(&ring, &object, threshold_m, config).map(|(s, _)| s)
+    fit(ring, object, threshold_m, config).map(|(s, _)| s)
 }
 
 /// As [`fit_support_plane`], also giving the fit itself.
@@ -102,13 +102,13 @@ pub(crate) fn fit(
         return Err(SizeError::NoSupportPlane { points: ring.len(), planes: found, needed });
     };
     let support = SupportPlane {
-        normal: [plane.normal.x, plane.normal.y, plane.normal.z],
+        normal: plane.normal,
         offset_m: plane.offset,
         ring_points: ring.len(),
         inliers: plane.inliers.len(),
         rms_m: plane.rms,
         threshold_m: t,
-        centroid_m: [plane.centroid.x, plane.centroid.y, plane.centroid.z],
+        centroid_m: plane.centroid,
         offset_sigma_m: plane.offset_sigma,
         tilt_sigma_rad: plane.tilt_sigma,
     };

@@ -52,7 +52,7 @@ pub(crate) fn occluded_points(
             }
             if let (Some(z), Some(x)) = (z, point_at(u, v))
                 && x.z < z - margin(*z)
-                && plane.height([x.x, x.y, x.z]).abs() > plane.threshold_m
+                && plane.height(x).abs() > plane.threshold_m
             {
                 occluded = true;
                 break;
