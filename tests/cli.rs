@@ -385,6 +385,10 @@ fn bad_inputs_give_one_clear_line_and_their_exit_code() {
     let mut bad_score = run_args(&c, &d, &cam, &w, &out);
     bad_score.extend(["--score-thresh", "1.5"]);
     fails_with(&bad_score, 2, "--score-thresh 1.5 must be between 0 and 1");
+    // A lifting option's typed field is named by the flags that set it.
+    let mut bad_range = run_args(&c, &d, &cam, &w, &out);
+    bad_range.extend(["--depth-min", "2", "--depth-max", "1"]);
+    fails_with(&bad_range, 2, "--depth-min/--depth-max (`depth_range`) = [2, 1] m must satisfy 0 <= min_m <= max_m");
     let mut cpu_device = run_args(&c, &d, &cam, &w, &out);
     cpu_device.extend(["--device", "3"]);
     fails_with(&cpu_device, 2, "--device is for --backend wgpu");

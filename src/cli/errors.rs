@@ -5,6 +5,7 @@
 use seg3d::Error;
 use seg3d::error::{Message, OptionField};
 use seg3d_io::IoError;
+use seg3d_lift::LiftError;
 use seg3d_viewer::ViewerError;
 
 /// The flag that sets `field`.
@@ -26,6 +27,16 @@ pub fn flag(field: OptionField) -> &'static str {
         OptionField::ScoreThresh => "--score-thresh",
         OptionField::SubdivisionSteps => "--subdivision-steps",
         OptionField::Weights => "--weights",
+    }
+}
+
+/// The flag that sets the lifting config field `field` (its path in `LiftConfig`), if one does.
+pub fn config_flag(field: &str) -> Option<&'static str> {
+    match field {
+        "depth_range" => Some("--depth-min/--depth-max"),
+        "filter.k" => Some("--k"),
+        "filter.half_width_m" => Some("--band"),
+        _ => None,
     }
 }
 
@@ -56,6 +67,10 @@ pub fn describe(e: &Error) -> String {
         }
         Error::FileExists(p) => format!("{} already exists; pass --force or choose another --out", p.display()),
         Error::Io(io) | Error::Viewer(ViewerError::Io(io)) => describe_io(io),
+        Error::Lift(LiftError::InvalidConfig { field, value, requirement }) => match config_flag(field) {
+            Some(flag) => format!("{flag} (`{field}`) = {value} must {requirement}"),
+            None => e.to_string(),
+        },
         other => other.to_string(),
     };
     one_line(&text)
@@ -98,5 +113,15 @@ mod tests {
             tolerance_s: 0.02,
         });
         assert!(describe(&e).ends_with("or raise --max-time-difference-s"), "{}", describe(&e));
+        // A lifting config field set by a flag is named by the flag; one no flag sets, by its path.
+        let lift = |field| {
+            Error::Lift(LiftError::InvalidConfig {
+                field,
+                value: "-1".into(),
+                requirement: "be finite and >= 0".into(),
+            })
+        };
+        assert_eq!(describe(&lift("filter.k")), "--k (`filter.k`) = -1 must be finite and >= 0");
+        assert_eq!(describe(&lift("size.ring_px")), "invalid configuration: size.ring_px = -1 must be finite and >= 0");
     }
 }

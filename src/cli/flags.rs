@@ -234,7 +234,7 @@ impl DepthFlags {
             FilterArg::MeanBand => OutlierFilter::MeanBand { half_width_m: self.band.unwrap_or(0.3) },
             FilterArg::None => OutlierFilter::None,
         };
-        c.validate().map_err(|e| Error::invalid_option(e.to_string()))?;
+        c.validate()?;
         Ok(c)
     }
 }

@@ -98,10 +98,11 @@ impl LiftConfig {
         self.size.validate()?;
         let r = self.depth_range;
         if r.min_m.is_nan() || r.max_m.is_nan() || r.min_m < 0.0 || r.min_m > r.max_m {
-            return Err(LiftError::InvalidConfig(format!(
-                "depth_range [{}, {}] m must satisfy 0 <= min_m <= max_m",
-                r.min_m, r.max_m
-            )));
+            return Err(LiftError::InvalidConfig {
+                field: "depth_range",
+                value: format!("[{}, {}] m", r.min_m, r.max_m),
+                requirement: "satisfy 0 <= min_m <= max_m".into(),
+            });
         }
         Ok(())
     }

@@ -633,7 +633,7 @@ fn bad_inputs_give_typed_errors() {
         let config = LiftConfig { size: config, ..LiftConfig::default() };
         let depth = DepthImage::from_metres(w, h, frame.depth.clone()).unwrap();
         let e = lift_frame(&sc.top.camera, &depth, None, &[], &config).unwrap_err();
-        assert!(matches!(&e, LiftError::InvalidConfig(m) if m.contains(field)), "{e}");
+        assert!(matches!(&e, LiftError::InvalidConfig { field: f, .. } if *f == field), "{e}");
     }
     // Sizes can be switched off, and the JSON config names the switch.
     let c: LiftConfig = serde_json::from_str(r#"{"size": {"enabled": false}}"#).unwrap();

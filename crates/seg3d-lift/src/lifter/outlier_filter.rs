@@ -61,20 +61,20 @@ impl OutlierFilter {
 
     /// Rejects negative, NaN or infinite parameters.
     pub fn validate(&self) -> Result<()> {
-        let ok = |name: &str, v: f32| {
+        let ok = |field: &'static str, v: f32| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(LiftError::InvalidConfig(format!("outlier filter {name} = {v} must be finite and >= 0")))
+                Err(LiftError::InvalidConfig { field, value: v.to_string(), requirement: "be finite and >= 0".into() })
             }
         };
         match *self {
             OutlierFilter::None => Ok(()),
             OutlierFilter::Mad { k, min_half_width_m } => {
-                ok("k", k)?;
-                ok("min_half_width_m", min_half_width_m)
+                ok("filter.k", k)?;
+                ok("filter.min_half_width_m", min_half_width_m)
             }
-            OutlierFilter::MeanBand { half_width_m } => ok("half_width_m", half_width_m),
+            OutlierFilter::MeanBand { half_width_m } => ok("filter.half_width_m", half_width_m),
         }
     }
 

@@ -34,11 +34,17 @@ pub struct DepthNoise {
 impl DepthNoise {
     /// Rejects negative or non-finite values, naming the field.
     pub fn validate(&self) -> Result<()> {
-        for (name, v) in [("sigma_at_1m_m", self.sigma_at_1m_m.unwrap_or(0.0)), ("step_at_1m_m", self.step_at_1m_m)] {
+        let fields = [
+            ("size.depth_noise.sigma_at_1m_m", self.sigma_at_1m_m.unwrap_or(0.0)),
+            ("size.depth_noise.step_at_1m_m", self.step_at_1m_m),
+        ];
+        for (field, v) in fields {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(LiftError::InvalidConfig(format!(
-                    "size.depth_noise.{name} = {v} must be a finite depth error >= 0 m"
-                )));
+                return Err(LiftError::InvalidConfig {
+                    field,
+                    value: v.to_string(),
+                    requirement: "be a finite depth error >= 0 m".into(),
+                });
             }
         }
         Ok(())

@@ -73,35 +73,35 @@ impl Default for SizeConfig {
 impl SizeConfig {
     /// Rejects out-of-range values with a message naming the field.
     pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, value: String, want: &str| {
-            Err(LiftError::InvalidConfig(format!("size.{field} = {value} must be {want}")))
+        let bad = |field: &'static str, value: String, want: &str| {
+            Err(LiftError::InvalidConfig { field, value, requirement: format!("be {want}") })
         };
         if self.ring_px == 0 {
-            return bad("ring_px", "0".into(), "at least 1 pixel");
+            return bad("size.ring_px", "0".into(), "at least 1 pixel");
         }
         if !(self.ring_max_distance_m.is_finite() && self.ring_max_distance_m > 0.0) {
-            return bad("ring_max_distance_m", self.ring_max_distance_m.to_string(), "a finite distance > 0 m");
+            return bad("size.ring_max_distance_m", self.ring_max_distance_m.to_string(), "a finite distance > 0 m");
         }
         if !(0.0..=1.0).contains(&self.min_plane_fraction) {
-            return bad("min_plane_fraction", self.min_plane_fraction.to_string(), "in [0, 1]");
+            return bad("size.min_plane_fraction", self.min_plane_fraction.to_string(), "in [0, 1]");
         }
         if self.min_plane_points < 3 {
-            return bad("min_plane_points", self.min_plane_points.to_string(), "at least 3");
+            return bad("size.min_plane_points", self.min_plane_points.to_string(), "at least 3");
         }
         if !(self.plane_threshold_m.is_finite() && self.plane_threshold_m > 0.0) {
-            return bad("plane_threshold_m", self.plane_threshold_m.to_string(), "a finite distance > 0 m");
+            return bad("size.plane_threshold_m", self.plane_threshold_m.to_string(), "a finite distance > 0 m");
         }
         if self.ransac_iterations == 0 {
-            return bad("ransac_iterations", "0".into(), "at least 1");
+            return bad("size.ransac_iterations", "0".into(), "at least 1");
         }
         if self.surface_fit_radius_px == 0 {
-            return bad("surface_fit_radius_px", "0".into(), "at least 1 pixel");
+            return bad("size.surface_fit_radius_px", "0".into(), "at least 1 pixel");
         }
         if !(self.probability_sigma.is_finite() && self.probability_sigma >= 0.0) {
-            return bad("probability_sigma", self.probability_sigma.to_string(), "finite and >= 0");
+            return bad("size.probability_sigma", self.probability_sigma.to_string(), "finite and >= 0");
         }
         if !(self.occlusion_margin_m.is_finite() && self.occlusion_margin_m >= 0.0) {
-            return bad("occlusion_margin_m", self.occlusion_margin_m.to_string(), "a finite distance >= 0 m");
+            return bad("size.occlusion_margin_m", self.occlusion_margin_m.to_string(), "a finite distance >= 0 m");
         }
         self.depth_noise.validate()
     }
