@@ -70,17 +70,6 @@ pub fn process_frame(
     }
     let mut res = pipeline.process(&frame)?;
     res.timings.read_ms = read_ms;
-    let out = FrameOutputs {
-        name: &frame.name,
-        color: &frame.color,
-        depth: &frame.depth,
-        instances: &res.instances,
-        lifted: &res.lifted,
-        model: Some(ModelRecord {
-            backend: model.detector.backend.to_string(),
-            weights: model.weights.display().to_string(),
-        }),
-    };
-    let written = outputs::write_frame(dir, &out, &opts, &mut res.timings)?.len();
+    let written = write_frame(dir, &frame, &res.instances, &res.lifted, Some(model), opts, &mut res.timings)?;
     Ok((res, written))
 }
