@@ -1,0 +1,100 @@
+//! Duplicates: two objects of the same class whose occupied voxels overlap are one object seen
+//! twice (a detection that missed its match); the younger is merged into the older.
+
+use std::collections::HashSet;
+
+use crate::association::class_allows;
+use crate::config::MapConfig;
+use crate::map_object::MapObject;
+#[cfg(test)]
+use crate::voxel_grid::VoxelGrid;
+use crate::voxel_grid::VoxelKey;
+
+/// The share of `a`'s occupied voxels that have an occupied voxel of `b` at or beside them
+/// (the six face neighbours).
+pub fn overlap(a: &HashSet<VoxelKey>, b: &HashSet<VoxelKey>) -> f64 {
+    if a.is_empty() {
+        return 0.0;
+    }
+    let near = |k: &VoxelKey| {
+        let [x, y, z] = *k;
+        [[x, y, z], [x + 1, y, z], [x - 1, y, z], [x, y + 1, z], [x, y - 1, z], [x, y, z + 1], [x, y, z - 1]]
+            .iter()
+            .any(|n| b.contains(n))
+    };
+    a.iter().filter(|k| near(k)).count() as f64 / a.len() as f64
+}
+
+fn occupied_keys(o: &MapObject, config: &MapConfig) -> HashSet<VoxelKey> {
+    o.grid.occupied(o.voxel_views(config)).map(|(k, _, _)| k).collect()
+}
+
+/// Merges every pair of objects that are duplicates, the younger into the older, until none
+/// is left; returns `(absorbed, into)` ids in the order merged.
+pub fn merge_duplicates(objects: &mut Vec<MapObject>, config: &MapConfig) -> Vec<(u64, u64)> {
+    let mut merged = Vec::new();
+    'again: loop {
+        let keys: Vec<HashSet<VoxelKey>> = objects.iter().map(|o| occupied_keys(o, config)).collect();
+        let bounds: Vec<Option<(VoxelKey, VoxelKey)>> = keys.iter().map(|k| key_bounds(k)).collect();
+        for i in 0..objects.len() {
+            for j in i + 1..objects.len() {
+                let same = class_allows(&objects[i], objects[j].class_name(), config)
+                    || class_allows(&objects[j], objects[i].class_name(), config);
+                if !same || !touching(bounds[i], bounds[j]) {
+                    continue;
+                }
+                let (small, large) = if keys[i].len() <= keys[j].len() { (i, j) } else { (j, i) };
+                if overlap(&keys[small], &keys[large]) >= config.merge_overlap {
+                    let (old, young) = if objects[i].id < objects[j].id { (i, j) } else { (j, i) };
+                    let y = objects.remove(young);
+                    let into = if young < old { old - 1 } else { old };
+                    merged.push((y.id, objects[into].id));
+                    objects[into].absorb(y);
+                    continue 'again;
+                }
+            }
+        }
+        return merged;
+    }
+}
+
+fn key_bounds(keys: &HashSet<VoxelKey>) -> Option<(VoxelKey, VoxelKey)> {
+    let mut it = keys.iter();
+    let first = *it.next()?;
+    Some(it.fold((first, first), |(lo, hi), k| {
+        (std::array::from_fn(|i| lo[i].min(k[i])), std::array::from_fn(|i| hi[i].max(k[i])))
+    }))
+}
+
+fn touching(a: Option<(VoxelKey, VoxelKey)>, b: Option<(VoxelKey, VoxelKey)>) -> bool {
+    match (a, b) {
+        (Some((alo, ahi)), Some((blo, bhi))) => (0..3).all(|i| alo[i] <= bhi[i] + 1 && blo[i] <= ahi[i] + 1),
+        _ => false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    fn keys_of(grid: &VoxelGrid) -> HashSet<VoxelKey> {
+        grid.occupied(1).map(|(k, _, _)| k).collect()
+    }
+
+    #[test]
+    fn overlap_counts_voxels_beside_the_other_objects_ones() {
+        let mut a = VoxelGrid::new(0.01, 100);
+        let mut b = VoxelGrid::new(0.01, 100);
+        for i in 0..10 {
+            a.add(&Vector3::new(i as f64 * 0.01 + 0.005, 0.005, 0.005), None, 0);
+        }
+        // b: the same row one voxel up for the first half, far away for the rest.
+        for i in 0..5 {
+            b.add(&Vector3::new(i as f64 * 0.01 + 0.005, 0.015, 0.005), None, 0);
+            b.add(&Vector3::new(i as f64 * 0.01 + 0.005, 0.5, 0.005), None, 0);
+        }
+        assert_eq!(overlap(&keys_of(&a), &keys_of(&b)), 0.5);
+        assert_eq!(overlap(&HashSet::new(), &keys_of(&b)), 0.0);
+    }
+}
