@@ -34,6 +34,10 @@ enum Command {
     Detect(cli::detect::DetectArgs),
     /// Lift user-given masks to 3D (no model): label PNG or one PNG per instance.
     Lift(cli::lift::LiftArgs),
+    /// Fuse a posed sequence into one object map: stable ids, fused clouds and sizes that
+    /// sharpen with every view (objects.json, objects/, scene.ply, detections3d.json,
+    /// viewer.html, a report per frame naming each detection's object).
+    Map(cli::map::MapArgs),
     /// Summarise a weights file: config, tensor count, parameters, dtypes; checks the tensor
     /// digests and that every value is finite.
     Inspect(cli::inspect::InspectArgs),
@@ -67,6 +71,7 @@ fn main() -> ExitCode {
         Command::Run(a) => cli::run::run(a),
         Command::Detect(a) => cli::detect::detect(a),
         Command::Lift(a) => cli::lift::lift(a),
+        Command::Map(a) => cli::map::map(a),
         Command::Inspect(a) => cli::inspect::inspect(a).map(|_| EXIT_OK),
         Command::Synth(a) => cli::synth::synth(a).map(|_| EXIT_OK),
         Command::Eval(a) => cli::eval::eval(a).map(|_| EXIT_OK),

@@ -6,6 +6,7 @@ use seg3d::Error;
 use seg3d::error::{Message, OptionField};
 use seg3d_io::IoError;
 use seg3d_lift::LiftError;
+use seg3d_map::MapError;
 use seg3d_viewer::ViewerError;
 
 /// The flag that sets `field`.
@@ -40,6 +41,19 @@ pub fn config_flag(field: &str) -> Option<&'static str> {
     }
 }
 
+/// The flag of `seg3d map` that sets the map config field `field`, if one does.
+pub fn map_flag(field: &str) -> Option<&'static str> {
+    match field {
+        "voxel_m" => Some("--voxel-mm"),
+        "min_iou" => Some("--min-iou"),
+        "class_gate" => Some("--class-gate"),
+        "min_views" => Some("--min-views"),
+        "min_existence" => Some("--min-existence"),
+        "merge_overlap" => Some("--merge-overlap"),
+        _ => None,
+    }
+}
+
 /// `message` with every field written as its flag.
 pub fn with_flags(message: &Message) -> String {
     message.render(|f| flag(f).to_string())
@@ -69,6 +83,10 @@ pub fn describe(e: &Error) -> String {
         Error::Io(io) | Error::Viewer(ViewerError::Io(io)) => describe_io(io),
         Error::Lift(LiftError::InvalidConfig { field, value, requirement }) => match config_flag(field) {
             Some(flag) => format!("{flag} (`{field}`) = {value} must {requirement}"),
+            None => e.to_string(),
+        },
+        Error::Map(MapError::InvalidConfig { field, value, requirement }) => match map_flag(field) {
+            Some(flag) => format!("{flag} (`{field}` = {value}) {requirement}"),
             None => e.to_string(),
         },
         other => other.to_string(),

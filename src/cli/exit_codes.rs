@@ -28,7 +28,7 @@ pub fn exit_code(e: &Error) -> u8 {
         Error::Backend(_) => EXIT_BACKEND,
         Error::Model(ModelError::Device(_)) => EXIT_OTHER,
         Error::Model(_) => EXIT_INPUT,
-        Error::Core(_) | Error::Lift(_) => EXIT_INPUT,
+        Error::Core(_) | Error::Lift(_) | Error::Map(_) => EXIT_INPUT,
         Error::Io(io) | Error::Viewer(ViewerError::Io(io)) => io_exit_code(io),
         Error::Viewer(_) => EXIT_INPUT,
         Error::Synth(SynthError::InvalidConfig(_) | SynthError::Layout(_)) => EXIT_INPUT,

@@ -13,6 +13,7 @@ pub mod exit_codes;
 pub mod flags;
 pub mod inspect;
 pub mod lift;
+pub mod map;
 pub mod output;
 pub mod progress;
 pub mod run;

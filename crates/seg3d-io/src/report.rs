@@ -63,6 +63,10 @@ pub struct InstanceReport {
     /// Why `size` is absent although size measurement is on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub size_error: Option<SizeError>,
+    /// The object map's stable id of the object this detection was fused into (`seg3d map`);
+    /// absent outside a map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object_id: Option<u64>,
 }
 
 /// The background in the report.
@@ -97,6 +101,7 @@ impl FrameReport {
                     size: i.size.clone(),
                     measured_size: i.size.as_ref().and_then(ObjectSize::measured),
                     size_error: i.size_error.clone(),
+                    object_id: None,
                 })
                 .collect(),
             background: BackgroundReport { counts: this.background_counts, measurements: measure(&this.background) },

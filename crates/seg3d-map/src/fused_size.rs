@@ -5,7 +5,7 @@
 //! single-frame sizes, shrinking as `1 / sqrt(views)`, with the voxel's resolution.
 
 use nalgebra::Vector3;
-use seg3d_lift::{ShapeHint, convex_hull, min_area_rect};
+use seg3d_lift::{MeasuredSize, Obb, ShapeHint, convex_hull, min_area_rect};
 use serde::{Deserialize, Serialize};
 
 use crate::support_plane_sum::WorldPlane;
@@ -37,6 +37,24 @@ pub struct FusedSize {
     pub up: Vector3<f64>,
     /// Footprint length and width and the height, metres.
     pub lwh_m: [f64; 3],
+}
+
+impl FusedSize {
+    /// The box the size spans, standing on the plane: axes length, width, up; world frame.
+    pub fn support_box(&self) -> Obb {
+        let [center, length_axis, width_axis] = self.frame;
+        let [l, w, h] = self.lwh_m;
+        Obb {
+            center: center + self.up * (h / 2.0),
+            axes: [length_axis, width_axis, self.up],
+            extents: Vector3::new(l, w, h),
+        }
+    }
+
+    /// As seg3d-lift's measured size (what the viewer's label shows).
+    pub fn measured(&self) -> MeasuredSize {
+        MeasuredSize { whd_mm: self.whd_mm, uncertainty_mm: self.uncertainty_mm, lower_bound: self.lower_bound }
+    }
 }
 
 /// The running spread of the views' single-frame sizes (Welford), per dimension.

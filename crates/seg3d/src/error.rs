@@ -181,6 +181,9 @@ pub enum Error {
     /// Lifting failed.
     #[error(transparent)]
     Lift(#[from] LiftError),
+    /// The object map refused an option or a frame.
+    #[error(transparent)]
+    Map(#[from] seg3d_map::MapError),
     /// Reading an input file or writing an output file failed.
     #[error(transparent)]
     Io(#[from] IoError),

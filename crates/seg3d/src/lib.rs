@@ -14,6 +14,8 @@ pub mod error;
 pub mod eval;
 pub mod font;
 pub mod inputs;
+pub mod map_outputs;
+pub mod mapping;
 pub mod models;
 pub mod outputs;
 pub mod pipeline;

@@ -1,0 +1,240 @@
+//! `seg3d map`: a posed sequence fused into one object map ([`seg3d_map`]). Each frame's
+//! detections (the model's, or a label image's) are lifted, associated with the map's objects
+//! and fused; each frame's report names the object each detection went to. At the end the map
+//! is written: `objects.json`, one cloud per object, the background, `scene.ply` with a
+//! per-point object id, `detections3d.json` whose ids are the objects' and `viewer.html`.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use seg3d_core::{Instance, Instances, Mask, RigidTransform};
+use seg3d_io::FrameReport;
+use seg3d_lift::{LiftConfig, Lifter};
+use seg3d_map::{FrameAssociation, MapConfig, MapFrame, ObjectMap};
+use serde::Serialize;
+
+use crate::categories::Categories;
+use crate::error::{Error, Result};
+use crate::inputs::{Frame, exists};
+use crate::map_outputs;
+use crate::outputs::{self, CloudOptions};
+use crate::pipeline::{Pipeline, ms};
+
+/// Where a frame's detections come from.
+pub enum MaskSource<'a> {
+    /// The model.
+    Model(&'a Pipeline),
+    /// A label image per frame (`dir/<colour file's stem>.png`, 0 background, value `v` object
+    /// `v`), class of value `v` the `v`-th name (as `seg3d synth` writes them).
+    Labels {
+        /// The folder of label images.
+        dir: PathBuf,
+        /// Class names by label value (first = value 1).
+        class_names: Vec<String>,
+    },
+}
+
+/// What `seg3d map` writes and how.
+#[derive(Clone, Debug)]
+pub struct MapOptions {
+    /// Output folder.
+    pub out: PathBuf,
+    /// Replace a previous map's files there.
+    pub force: bool,
+    /// The map's options.
+    pub config: MapConfig,
+    /// Lifting options.
+    pub lift: LiftConfig,
+    /// How clouds are written.
+    pub cloud: CloudOptions,
+}
+
+/// Milliseconds per stage of one frame.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct MapTimings {
+    /// Detection (0 with label images).
+    pub detect_ms: f64,
+    /// Lifting.
+    pub lift_ms: f64,
+    /// Association and fusion: the map's own cost.
+    pub map_ms: f64,
+    /// Writing the frame's report.
+    pub write_ms: f64,
+}
+
+/// One line of `frames.jsonl`.
+#[derive(Debug, Serialize)]
+pub struct FrameLine<'a> {
+    /// Frame index.
+    pub frame: usize,
+    /// Its name (the colour file's stem).
+    pub name: &'a str,
+    /// Its time, when known.
+    pub timestamp: Option<f64>,
+    /// Its detections with the object each went to.
+    pub detections: Vec<outputs::DetectionRecord>,
+    /// Per detection: the object id (`null`: no points to fuse).
+    pub object_ids: &'a [Option<u64>],
+    /// Per detection: the IoU with the object's rendering (`null`: a new object).
+    pub ious: &'a [Option<f64>],
+    /// Objects started, expected but missed, removed and merged in this frame.
+    pub created: &'a [u64],
+    /// See `created`.
+    pub missed: &'a [u64],
+    /// See `created`.
+    pub removed: &'a [u64],
+    /// `(absorbed, into)`.
+    pub merged: &'a [(u64, u64)],
+    /// Stage timings.
+    pub timings_ms: MapTimings,
+}
+
+/// A sequence being mapped.
+pub struct SequenceMapper<'a> {
+    source: MaskSource<'a>,
+    options: MapOptions,
+    lifter: Option<Lifter>,
+    map: ObjectMap,
+    categories: Categories,
+    log: std::io::BufWriter<std::fs::File>,
+    timings: Vec<MapTimings>,
+}
+
+/// Whether a map writes files of this name at the top of its folder.
+pub fn is_map_output(name: &str) -> bool {
+    outputs::is_frame_output(name) || matches!(name, "objects.json" | "frames.jsonl")
+}
+
+impl<'a> SequenceMapper<'a> {
+    /// Starts a map, preparing the output folder.
+    pub fn new(source: MaskSource<'a>, options: MapOptions, categories: Categories) -> Result<SequenceMapper<'a>> {
+        options.lift.validate()?;
+        let map = ObjectMap::new(options.config.clone())?;
+        outputs::prepare_dir(&options.out, options.force, is_map_output)?;
+        let path = options.out.join("frames.jsonl");
+        let file = std::fs::File::create(&path).map_err(|e| Error::Write { path, message: e.to_string() })?;
+        Ok(SequenceMapper {
+            source,
+            options,
+            lifter: None,
+            map,
+            categories,
+            log: std::io::BufWriter::new(file),
+            timings: Vec::new(),
+        })
+    }
+
+    /// The map so far.
+    pub fn map(&self) -> &ObjectMap {
+        &self.map
+    }
+
+    /// Detects (or reads) and lifts frame `index`, fuses it at `camera_to_world`, writes its
+    /// report and its `frames.jsonl` line.
+    pub fn add_frame(
+        &mut self,
+        index: usize,
+        frame: &Frame,
+        camera_to_world: &RigidTransform,
+        timestamp: Option<f64>,
+    ) -> Result<FrameAssociation> {
+        let t0 = Instant::now();
+        let instances = match &self.source {
+            MaskSource::Model(p) => p.detect(frame)?,
+            MaskSource::Labels { dir, class_names } => {
+                masks_by_value(&dir.join(format!("{}.png", frame.name)), frame, class_names)?
+            }
+        };
+        let detect_ms = if matches!(self.source, MaskSource::Model(_)) { ms(t0) } else { 0.0 };
+        let t1 = Instant::now();
+        if self.lifter.as_ref().is_none_or(|l| *l.camera() != frame.camera) {
+            self.lifter = Some(Lifter::new(frame.camera.clone(), self.options.lift.clone())?);
+        }
+        let lifter = self.lifter.as_mut().expect("set above");
+        let lifted = lifter.lift(&frame.depth, Some(frame.color.view()), instances.as_slice())?;
+        let lift_ms = ms(t1);
+        let t2 = Instant::now();
+        let depth_kind = lifted.depth_kind;
+        let input = MapFrame {
+            index,
+            camera: &frame.camera,
+            depth: &frame.depth,
+            depth_kind,
+            camera_to_world,
+            instances: instances.as_slice(),
+            lifted: &lifted,
+        };
+        let assoc = self.map.integrate(&input)?;
+        let map_ms = ms(t2);
+        let t3 = Instant::now();
+        let mut report = FrameReport::of(&lifted);
+        for (r, id) in report.instances.iter_mut().zip(&assoc.object_ids) {
+            r.object_id = *id;
+        }
+        let dir = self.options.out.join("frames").join(outputs::file_safe_keep_case(&frame.name));
+        outputs::prepare_dir(&dir, self.options.force, |n| n == "report.json")?;
+        report.write(dir.join("report.json"), false)?;
+        let mut timings = MapTimings { detect_ms, lift_ms, map_ms, write_ms: 0.0 };
+        timings.write_ms = ms(t3);
+        self.log_frame(&frame.name, timestamp, &instances, &assoc, timings)?;
+        self.timings.push(timings);
+        Ok(assoc)
+    }
+
+    fn log_frame(
+        &mut self,
+        name: &str,
+        timestamp: Option<f64>,
+        instances: &Instances,
+        a: &FrameAssociation,
+        timings_ms: MapTimings,
+    ) -> Result<()> {
+        let line = FrameLine {
+            frame: a.frame,
+            name,
+            timestamp,
+            detections: outputs::DetectionRecord::all_with(instances, &self.categories),
+            object_ids: &a.object_ids,
+            ious: &a.ious,
+            created: &a.created,
+            missed: &a.missed,
+            removed: &a.removed,
+            merged: &a.merged,
+            timings_ms,
+        };
+        let path = self.options.out.join("frames.jsonl");
+        let text =
+            serde_json::to_string(&line).map_err(|e| Error::Write { path: path.clone(), message: e.to_string() })?;
+        writeln!(self.log, "{text}").map_err(|e| Error::Write { path, message: e.to_string() })
+    }
+
+    /// Writes the map; returns what `objects.json` says.
+    pub fn finish(mut self) -> Result<map_outputs::MapSummary> {
+        let path = self.options.out.join("frames.jsonl");
+        self.log.flush().map_err(|e| Error::Write { path, message: e.to_string() })?;
+        map_outputs::write_map(&self.map, &self.options, &self.categories, &self.timings)
+    }
+}
+
+/// The instances of a label image, class of value `v` `class_names[v - 1]` (`object` past its
+/// end): one per value present, in increasing order.
+pub fn masks_by_value(path: &Path, frame: &Frame, class_names: &[String]) -> Result<Instances> {
+    exists(path, "label image")?;
+    let labels = crate::demo::read_labels(path, frame.camera.width, frame.camera.height)?;
+    let mut values: Vec<u16> = labels.iter().copied().filter(|&v| v > 0).collect();
+    values.sort_unstable();
+    values.dedup();
+    let (w, h) = (frame.camera.width, frame.camera.height);
+    let items = values
+        .iter()
+        .map(|&value| Instance {
+            mask: Mask::new(w, h, labels.iter().map(|&v| v == value).collect()).expect("sizes agree"),
+            class_name: class_names.get(value as usize - 1).cloned().unwrap_or_else(|| "object".into()),
+            score: 1.0,
+            bbox: None,
+            label: Some(value as usize),
+        })
+        .collect();
+    Ok(Instances::new(w, h, items)?)
+}

@@ -1,0 +1,160 @@
+//! `seg3d map`: a posed sequence fused into one object map with stable ids.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Args;
+use seg3d::categories::Categories;
+use seg3d::coordinate_frames::PoseSources;
+use seg3d::inputs::{self, FramePaths};
+use seg3d::mapping::{MapOptions, MaskSource, SequenceMapper};
+use seg3d::{Error, Pipeline, Result};
+use seg3d_io::{FramePosition, timestamp_from_file_name};
+use seg3d_map::MapConfig;
+
+use super::flags::{DepthFlags, DetectorFlags, ModelFlags, OutFlags};
+use super::progress::Progress;
+
+#[derive(Args)]
+pub struct MapArgs {
+    /// A sequence folder with color/ (or rgb/) and depth/ subfolders, matched by sorted name.
+    #[arg(long, value_name = "DIR", required_unless_present = "associations", conflicts_with = "associations")]
+    sequence: Option<PathBuf>,
+    /// A TUM associations file: lines `t_rgb rgb/x.png t_depth depth/y.png`.
+    #[arg(long, value_name = "FILE")]
+    associations: Option<PathBuf>,
+    /// Camera intrinsics: seg3d JSON, Open3D JSON or ROS camera_info YAML.
+    #[arg(long, value_name = "FILE")]
+    camera: PathBuf,
+    /// Camera-to-world poses: TUM groundtruth.txt (matched by time) or Open3D trajectory.log.
+    #[arg(long, value_name = "FILE")]
+    poses: PathBuf,
+    /// Largest time difference, seconds, between a frame and its TUM pose.
+    #[arg(long, value_name = "S", default_value_t = seg3d_io::DEFAULT_MAX_TIME_DIFFERENCE_S)]
+    max_time_difference_s: f64,
+    /// Weights file of the detector (not with --labels).
+    #[arg(long, value_name = "FILE", required_unless_present = "labels", conflicts_with = "labels")]
+    weights: Option<PathBuf>,
+    #[command(flatten)]
+    detector: DetectorFlags,
+    /// Keep only these classes (comma-separated names).
+    #[arg(long, value_name = "a,b", value_delimiter = ',')]
+    classes: Option<Vec<String>>,
+    /// Instead of a model, a folder of label images named as the colour files (16-bit PNG, 0
+    /// background, value v object v), e.g. a `seg3d synth --sequence` folder's labels/.
+    #[arg(long, value_name = "DIR")]
+    labels: Option<PathBuf>,
+    /// With --labels: class names by label value, comma-separated (value 1 first).
+    #[arg(long, value_name = "a,b", value_delimiter = ',', requires = "labels")]
+    class_names: Option<Vec<String>>,
+    /// Voxel side of an object's fused geometry, millimetres (default 2).
+    #[arg(long, value_name = "MM")]
+    voxel_mm: Option<f64>,
+    /// Smallest mask IoU between a detection and an object's rendering to match (default 0.2).
+    #[arg(long, value_name = "X")]
+    min_iou: Option<f64>,
+    /// A detection may match an object whose probability of its class is at least this
+    /// (default 0.3; the object's most likely class always may).
+    #[arg(long, value_name = "P")]
+    class_gate: Option<f64>,
+    /// Objects seen in fewer views are left out of the results (default 3).
+    #[arg(long, value_name = "N")]
+    min_views: Option<u32>,
+    /// Objects expected visible but undetected are removed when detections / expected views
+    /// falls below this (default 0.3).
+    #[arg(long, value_name = "P")]
+    min_existence: Option<f64>,
+    /// Same-class objects whose voxels overlap by this share of the smaller merge (default 0.3).
+    #[arg(long, value_name = "X")]
+    merge_overlap: Option<f64>,
+    #[command(flatten)]
+    depth_flags: DepthFlags,
+    #[command(flatten)]
+    out: OutFlags,
+}
+
+impl MapArgs {
+    fn config(&self) -> MapConfig {
+        let d = MapConfig::default();
+        MapConfig {
+            voxel_m: self.voxel_mm.map_or(d.voxel_m, |v| v * 1e-3),
+            min_iou: self.min_iou.unwrap_or(d.min_iou),
+            class_gate: self.class_gate.unwrap_or(d.class_gate),
+            min_views: self.min_views.unwrap_or(d.min_views),
+            min_existence: self.min_existence.unwrap_or(d.min_existence),
+            merge_overlap: self.merge_overlap.unwrap_or(d.merge_overlap),
+            ..d
+        }
+    }
+
+    fn frames(&self) -> Result<Vec<FramePaths>> {
+        match (&self.sequence, &self.associations) {
+            (Some(dir), _) => inputs::sequence_dir(dir),
+            (None, Some(file)) => inputs::associations(file),
+            (None, None) => Err(Error::invalid_option("give --sequence DIR or --associations FILE")),
+        }
+    }
+}
+
+pub fn map(a: MapArgs) -> Result<u8> {
+    let config = a.config();
+    config.validate()?;
+    let lift = a.depth_flags.lift_config()?;
+    let camera = inputs::read_camera(&a.camera)?;
+    let frames = a.frames()?;
+    let poses = PoseSources::load(Some(&a.poses), None, a.max_time_difference_s)?;
+    seg3d::outputs::check_output_dir(&a.out.out, a.out.force)?;
+    let pipeline = match &a.weights {
+        Some(w) => {
+            let flags = ModelFlags {
+                weights: w.clone(),
+                detector: a.detector.clone(),
+                classes: a.classes.clone(),
+                max_detections: None,
+            };
+            Some(Pipeline::new(flags.load()?, lift.clone())?.with_classes(a.classes.clone()))
+        }
+        None => None,
+    };
+    let (source, categories) = match (&pipeline, &a.labels) {
+        (Some(p), _) => (MaskSource::Model(p), Categories::of_model(p.model().config())),
+        (None, Some(dir)) => {
+            let names = a.class_names.clone().unwrap_or_default();
+            let cats = Categories::of_names(names.iter().map(String::as_str));
+            (MaskSource::Labels { dir: dir.clone(), class_names: names }, cats)
+        }
+        (None, None) => return Err(Error::invalid_option("give --weights FILE or --labels DIR")),
+    };
+    let options = MapOptions { out: a.out.out.clone(), force: a.out.force, config, lift, cloud: a.out.cloud_options() };
+    let mut mapper = SequenceMapper::new(source, options, categories)?;
+    let (mut progress, start) = (Progress::new(frames.len()), Instant::now());
+    for (index, fp) in frames.iter().enumerate() {
+        let frame = inputs::read_frame(&fp.color, &fp.depth, &camera, a.depth_flags.depth_scale)?;
+        let timestamp = if a.associations.is_some() { fp.name.parse().ok() } else { None }
+            .or_else(|| timestamp_from_file_name(&fp.color));
+        let targets = poses.frames_of(&FramePosition { index, timestamp })?;
+        let pose = &targets[0].camera_to_frame;
+        mapper.add_frame(index, &frame, pose, timestamp)?;
+        progress.update(index + 1, start);
+    }
+    progress.finish();
+    let summary = mapper.finish()?;
+    print_objects(&summary);
+    println!("wrote the map of {} frames to {}", summary.frames, a.out.out.display());
+    Ok(super::exit_codes::EXIT_OK)
+}
+
+fn print_objects(s: &seg3d::map_outputs::MapSummary) {
+    println!("{:>4}  {:<14} {:>5}  {:>9}  {:<34}", "id", "class", "views", "existence", "size W x H x D (90 %)");
+    for o in &s.objects {
+        let size = o.size.map_or("-".to_string(), |z| {
+            let [w, h, d] = z.whd_mm;
+            let [uw, uh, ud] = z.uncertainty_mm;
+            format!(
+                "{w:.0} x {h:.0} x {d:.0} mm ± {uw:.1} {uh:.1} {ud:.1}{}",
+                if z.lower_bound { ", lower bound" } else { "" }
+            )
+        });
+        println!("{:>4}  {:<14} {:>5}  {:>9.2}  {size}", o.id, o.class_name, o.views, o.existence);
+    }
+}
