@@ -67,6 +67,10 @@ pub struct MapArgs {
     /// Same-class objects whose voxels overlap by this share of the smaller merge (default 0.3).
     #[arg(long, value_name = "X")]
     merge_overlap: Option<f64>,
+    /// Score the map against this `seg3d synth --sequence` folder's ground truth: score.json
+    /// (objects found once, fragmented, merged, missed, false; id switches; size errors).
+    #[arg(long, value_name = "DIR")]
+    ground_truth: Option<PathBuf>,
     #[command(flatten)]
     depth_flags: DepthFlags,
     #[command(flatten)]
@@ -127,6 +131,9 @@ pub fn map(a: MapArgs) -> Result<u8> {
     };
     let options = MapOptions { out: a.out.out.clone(), force: a.out.force, config, lift, cloud: a.out.cloud_options() };
     let mut mapper = SequenceMapper::new(source, options, categories)?;
+    if let Some(dir) = &a.ground_truth {
+        mapper = mapper.with_ground_truth(dir)?;
+    }
     let (mut progress, start) = (Progress::new(frames.len()), Instant::now());
     for (index, fp) in frames.iter().enumerate() {
         let frame = inputs::read_frame(&fp.color, &fp.depth, &camera, a.depth_flags.depth_scale)?;
@@ -138,8 +145,11 @@ pub fn map(a: MapArgs) -> Result<u8> {
         progress.update(index + 1, start);
     }
     progress.finish();
-    let summary = mapper.finish()?;
+    let (summary, score) = mapper.finish()?;
     print_objects(&summary);
+    if let Some(score) = &score {
+        print_score(score);
+    }
     println!("wrote the map of {} frames to {}", summary.frames, a.out.out.display());
     Ok(super::exit_codes::EXIT_OK)
 }
@@ -156,5 +166,26 @@ fn print_objects(s: &seg3d::map_outputs::MapSummary) {
             )
         });
         println!("{:>4}  {:<14} {:>5}  {:>9.2}  {size}", o.id, o.class_name, o.views, o.existence);
+    }
+}
+
+fn print_score(s: &seg3d::map_scoring::MapScore) {
+    use seg3d::map_scoring::MapScore;
+    let eligible: Vec<_> = s.truths.iter().filter(|t| MapScore::eligible(t)).collect();
+    let once = eligible.iter().filter(|t| t.outcome == "found_once").count();
+    let switches: usize = s.truths.iter().map(|t| t.id_switches).sum();
+    println!(
+        "score: {once} of {} objects seen unoccluded in 5+ frames found exactly once; {} false objects; {switches} id switches",
+        eligible.len(),
+        s.false_objects.len()
+    );
+    for t in &s.truths {
+        let err = t.fused_whd_mm.map_or("-".into(), |f| {
+            format!("|dW| {:.1} mm, |dH| {:.1} mm", (f[0] - t.true_whd_mm[0]).abs(), (f[1] - t.true_whd_mm[1]).abs())
+        });
+        println!(
+            "  true {} {:<7} {:<10} map {:?}, {} switches, {err}",
+            t.id, t.class_name, t.outcome, t.map_ids, t.id_switches
+        );
     }
 }

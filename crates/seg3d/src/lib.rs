@@ -15,6 +15,7 @@ pub mod eval;
 pub mod font;
 pub mod inputs;
 pub mod map_outputs;
+pub mod map_scoring;
 pub mod mapping;
 pub mod models;
 pub mod outputs;

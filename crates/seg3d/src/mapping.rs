@@ -18,6 +18,7 @@ use crate::categories::Categories;
 use crate::error::{Error, Result};
 use crate::inputs::{Frame, exists};
 use crate::map_outputs;
+use crate::map_scoring::{MapScore, MapScorer};
 use crate::outputs::{self, CloudOptions};
 use crate::pipeline::{Pipeline, ms};
 
@@ -99,11 +100,12 @@ pub struct SequenceMapper<'a> {
     categories: Categories,
     log: std::io::BufWriter<std::fs::File>,
     timings: Vec<MapTimings>,
+    scorer: Option<MapScorer>,
 }
 
 /// Whether a map writes files of this name at the top of its folder.
 pub fn is_map_output(name: &str) -> bool {
-    outputs::is_frame_output(name) || matches!(name, "objects.json" | "frames.jsonl")
+    outputs::is_frame_output(name) || matches!(name, "objects.json" | "frames.jsonl" | "score.json")
 }
 
 impl<'a> SequenceMapper<'a> {
@@ -122,7 +124,15 @@ impl<'a> SequenceMapper<'a> {
             categories,
             log: std::io::BufWriter::new(file),
             timings: Vec::new(),
+            scorer: None,
         })
+    }
+
+    /// Scores the map against the ground truth of the `seg3d synth --sequence` folder `dir`
+    /// as it is built; [`SequenceMapper::finish`] writes `score.json`.
+    pub fn with_ground_truth(mut self, dir: &Path) -> Result<SequenceMapper<'a>> {
+        self.scorer = Some(MapScorer::open(dir)?);
+        Ok(self)
     }
 
     /// The map so far.
@@ -178,6 +188,9 @@ impl<'a> SequenceMapper<'a> {
         let mut timings = MapTimings { detect_ms, lift_ms, map_ms, write_ms: 0.0 };
         timings.write_ms = ms(t3);
         self.log_frame(&frame.name, timestamp, &instances, &assoc, timings)?;
+        if let Some(s) = &mut self.scorer {
+            s.add_frame(index, &frame.name, &instances, &assoc)?;
+        }
         self.timings.push(timings);
         Ok(assoc)
     }
@@ -209,11 +222,20 @@ impl<'a> SequenceMapper<'a> {
         writeln!(self.log, "{text}").map_err(|e| Error::Write { path, message: e.to_string() })
     }
 
-    /// Writes the map; returns what `objects.json` says.
-    pub fn finish(mut self) -> Result<map_outputs::MapSummary> {
+    /// Writes the map (and `score.json` when scored); returns what `objects.json` says and
+    /// the score.
+    pub fn finish(mut self) -> Result<(map_outputs::MapSummary, Option<MapScore>)> {
         let path = self.options.out.join("frames.jsonl");
         self.log.flush().map_err(|e| Error::Write { path, message: e.to_string() })?;
-        map_outputs::write_map(&self.map, &self.options, &self.categories, &self.timings)
+        let summary = map_outputs::write_map(&self.map, &self.options, &self.categories, &self.timings)?;
+        let score = self.scorer.as_ref().map(|s| s.score(&summary.objects));
+        if let Some(score) = &score {
+            let path = self.options.out.join("score.json");
+            let text = serde_json::to_string_pretty(score)
+                .map_err(|e| Error::Write { path: path.clone(), message: e.to_string() })?;
+            seg3d_io::write_output_file(&path, format!("{text}\n").as_bytes(), false)?;
+        }
+        Ok((summary, score))
     }
 }
 
