@@ -69,6 +69,42 @@ pub fn sin_cos_deg(degrees: f64) -> (f64, f64) {
     }
 }
 
+/// The rotation by `|w|` degrees about the axis `w` (a rotation vector in degrees; zero gives
+/// the identity), by Rodrigues' formula `I + sin θ K + (1 - cos θ) K²` with [`sin_cos_deg`].
+pub fn rotation_vector_deg(w: &Vector3<f64>) -> Matrix3<f64> {
+    let angle = w.norm();
+    if angle == 0.0 {
+        return Matrix3::identity();
+    }
+    let k = w * (1.0 / angle);
+    let (s, c) = sin_cos_deg(angle);
+    let skew = Matrix3::new(0.0, -k.z, k.y, k.z, 0.0, -k.x, -k.y, k.x, 0.0);
+    Matrix3::identity() + skew * s + mat_mul(&skew, &skew) * (1.0 - c)
+}
+
+/// The unit quaternion `[x, y, z, w]` (`w >= 0`, TUM's order) of a rotation matrix, by
+/// Shepperd's method: square roots and divisions only, so the same bits everywhere.
+pub fn quaternion_xyzw(m: &Matrix3<f64>) -> [f64; 4] {
+    let e = |i: usize, j: usize| m[(i, j)];
+    let trace = e(0, 0) + e(1, 1) + e(2, 2);
+    let q = if trace > 0.0 {
+        let s = (trace + 1.0).sqrt() * 2.0;
+        [(e(2, 1) - e(1, 2)) / s, (e(0, 2) - e(2, 0)) / s, (e(1, 0) - e(0, 1)) / s, s / 4.0]
+    } else if e(0, 0) > e(1, 1) && e(0, 0) > e(2, 2) {
+        let s = (1.0 + e(0, 0) - e(1, 1) - e(2, 2)).sqrt() * 2.0;
+        [s / 4.0, (e(0, 1) + e(1, 0)) / s, (e(0, 2) + e(2, 0)) / s, (e(2, 1) - e(1, 2)) / s]
+    } else if e(1, 1) > e(2, 2) {
+        let s = (1.0 + e(1, 1) - e(0, 0) - e(2, 2)).sqrt() * 2.0;
+        [(e(0, 1) + e(1, 0)) / s, s / 4.0, (e(1, 2) + e(2, 1)) / s, (e(0, 2) - e(2, 0)) / s]
+    } else {
+        let s = (1.0 + e(2, 2) - e(0, 0) - e(1, 1)).sqrt() * 2.0;
+        [(e(0, 2) + e(2, 0)) / s, (e(1, 2) + e(2, 1)) / s, s / 4.0, (e(1, 0) - e(0, 1)) / s]
+    };
+    let sign = if q[3] < 0.0 { -1.0 } else { 1.0 };
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    q.map(|c| sign * c / n)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -101,6 +137,30 @@ mod tests {
         }
         assert_eq!(rows(&r), [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]);
         assert!((normalized(&Vector3::new(3.0, 0.0, 4.0)) - Vector3::new(0.6, 0.0, 0.8)).norm() < 1e-15);
+    }
+
+    #[test]
+    fn rotation_vectors_and_quaternions() {
+        // 90 degrees about z maps x to y; its quaternion is (0, 0, sin 45, cos 45).
+        let r = rotation_vector_deg(&Vector3::new(0.0, 0.0, 90.0));
+        assert!((apply(&r, &Vector3::x()) - Vector3::y()).norm() < 1e-15);
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let q = quaternion_xyzw(&r);
+        for (a, b) in q.iter().zip([0.0, 0.0, h, h]) {
+            assert!((a - b).abs() < 1e-15, "{q:?}");
+        }
+        assert_eq!(rotation_vector_deg(&Vector3::zeros()), Matrix3::identity());
+        // Each branch of Shepperd's method against nalgebra's own conversion (180 degrees about
+        // x, y and z, where the trace is -1, and a generic rotation).
+        for w in [[180.0, 0.0, 0.0], [0.0, 180.0, 0.0], [0.0, 0.0, 180.0], [20.0, -35.0, 50.0]] {
+            let m = rotation_vector_deg(&Vector3::from(w));
+            let want = seg3d_core::nalgebra::UnitQuaternion::from_matrix(&m);
+            let s = if want.w < 0.0 { -1.0 } else { 1.0 };
+            let got = quaternion_xyzw(&m);
+            let dot = got[0] * want.i * s + got[1] * want.j * s + got[2] * want.k * s + got[3] * want.w * s;
+            assert!((dot.abs() - 1.0).abs() < 1e-12, "{w:?}: {got:?} vs {want:?}");
+            assert!(got[3] >= 0.0);
+        }
     }
 
     #[test]

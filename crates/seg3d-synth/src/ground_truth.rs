@@ -180,12 +180,8 @@ impl GroundTruth {
                     shape: o.primitives.clone(),
                     visible_px: s.visible_px,
                     unoccluded_px: s.unoccluded_px,
-                    occlusion: if s.unoccluded_px == 0 {
-                        0.0
-                    } else {
-                        1.0 - s.visible_px as f64 / s.unoccluded_px as f64
-                    },
-                    truncated: s.bbox.is_some_and(|b| b[0] == 0 || b[1] == 0 || b[2] == w || b[3] == h),
+                    occlusion: s.occlusion(),
+                    truncated: s.truncated(w, h),
                     bbox_px: bbox,
                 }
             })

@@ -27,6 +27,14 @@
 //! (seg3d's camera layout) and `ground_truth.json` ([`GroundTruth`]). `seg3d lift` reads
 //! the first four as they are.
 //!
+//! A sequence ([`Sequence`], [`write_sequence`]) is one scene seen from many poses along an
+//! orbit or a hand-held path ([`CameraPath`]): `color/`, `depth/` and `labels/` hold one PNG
+//! per frame (`000000.png`, ...; label values are the same object ids in every frame),
+//! `poses.txt` the camera-to-world poses in TUM's format (with optional error,
+//! [`PoseErrorConfig`]; the true ones then in `poses_true.txt`), `ground_truth.json` the
+//! objects in the world frame and per frame the true pose and each object's visibility
+//! ([`SequenceGroundTruth`]). `seg3d run --sequence DIR --poses DIR/poses.txt` reads it.
+//!
 //! ```
 //! use seg3d_synth::{SceneConfig, SynthConfig, synthesize};
 //!
@@ -39,6 +47,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod camera_path;
 pub mod classes;
 pub mod disparity;
 pub mod error;
@@ -46,21 +55,30 @@ pub mod exact;
 pub mod ground_truth;
 mod layout;
 pub mod noise;
+pub mod pose_error;
 pub mod render;
 pub mod rng;
 pub mod scene;
+pub mod sequence;
+pub mod sequence_ground_truth;
+pub mod sequence_writer;
 pub mod shapes;
 pub mod texture;
 pub mod writer;
 
+pub use camera_path::{CameraPath, PathKind};
 pub use classes::{Axis, Diameter, Dimensions, ObjectClass, SizeMode};
 pub use disparity::Disparity;
 pub use error::{Result, SynthError};
 pub use ground_truth::GroundTruth;
 pub use noise::NoiseConfig;
+pub use pose_error::PoseErrorConfig;
 pub use render::{Render, render};
 pub use rng::Rng;
 pub use scene::{Scene, SceneConfig};
+pub use sequence::{Sequence, SequenceConfig};
+pub use sequence_ground_truth::SequenceGroundTruth;
+pub use sequence_writer::write_sequence;
 pub use shapes::Primitive;
 pub use texture::Material;
 pub use writer::write_scene;

@@ -43,6 +43,18 @@ pub struct ObjectStats {
     pub bbox: Option<[u32; 4]>,
 }
 
+impl ObjectStats {
+    /// `1 - visible_px / unoccluded_px`: the share hidden by other objects (0 when unseen).
+    pub fn occlusion(&self) -> f64 {
+        if self.unoccluded_px == 0 { 0.0 } else { 1.0 - self.visible_px as f64 / self.unoccluded_px as f64 }
+    }
+
+    /// Whether the visible mask touches the border of a `width` x `height` image.
+    pub fn truncated(&self, width: u32, height: u32) -> bool {
+        self.bbox.is_some_and(|b| b[0] == 0 || b[1] == 0 || b[2] == width || b[3] == height)
+    }
+}
+
 /// What a ray hit.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Surface {

@@ -24,7 +24,13 @@ pub fn quantize_depth(depth_m: &[f64], scale: f64) -> Vec<u16> {
         .collect()
 }
 
-fn png(path: &Path, width: u32, height: u32, bytes: &[u8], color: image::ExtendedColorType) -> Result<Vec<u8>> {
+pub(crate) fn png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    bytes: &[u8],
+    color: image::ExtendedColorType,
+) -> Result<Vec<u8>> {
     let mut buf = Vec::new();
     PngEncoder::new(&mut buf)
         .write_image(bytes, width, height, color)
@@ -32,7 +38,7 @@ fn png(path: &Path, width: u32, height: u32, bytes: &[u8], color: image::Extende
     Ok(buf)
 }
 
-fn u16_bytes(v: &[u16]) -> Vec<u8> {
+pub(crate) fn u16_bytes(v: &[u16]) -> Vec<u8> {
     // `image` takes 16-bit samples as native-endian bytes and writes big-endian PNG.
     v.iter().flat_map(|x| x.to_ne_bytes()).collect()
 }
@@ -65,19 +71,25 @@ pub fn write_scene(dir: &Path, frame: &SynthFrame, overwrite: bool) -> Result<Ve
     let mut written = Vec::new();
     for (name, bytes) in files {
         let path = dir.join(name);
-        let mut opts = std::fs::OpenOptions::new();
-        opts.write(true);
-        if overwrite {
-            opts.create(true).truncate(true);
-        } else {
-            opts.create_new(true);
-        }
-        let mut f = opts.open(&path).map_err(|source| match source.kind() {
-            std::io::ErrorKind::AlreadyExists => SynthError::OutputExists { path: path.clone() },
-            _ => SynthError::Write { path: path.clone(), source },
-        })?;
-        f.write_all(&bytes).map_err(|source| SynthError::Write { path: path.clone(), source })?;
+        write_file(&path, &bytes, overwrite)?;
         written.push(path);
     }
     Ok(written)
+}
+
+/// Writes `bytes` to `path`: replacing it with `overwrite`, else only if it does not exist
+/// ([`SynthError::OutputExists`]).
+pub fn write_file(path: &Path, bytes: &[u8], overwrite: bool) -> Result<()> {
+    let mut opts = std::fs::OpenOptions::new();
+    opts.write(true);
+    if overwrite {
+        opts.create(true).truncate(true);
+    } else {
+        opts.create_new(true);
+    }
+    let mut f = opts.open(path).map_err(|source| match source.kind() {
+        std::io::ErrorKind::AlreadyExists => SynthError::OutputExists { path: path.to_path_buf() },
+        _ => SynthError::Write { path: path.to_path_buf(), source },
+    })?;
+    f.write_all(bytes).map_err(|source| SynthError::Write { path: path.to_path_buf(), source })
 }
