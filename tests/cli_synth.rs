@@ -139,3 +139,128 @@ fn synth_refuses_an_existing_folder_and_bad_options() {
     fails_with(&["synth", "--out", o2, "--count", "0"], 2, "at least one scene");
     assert!(!Path::new(o2).exists(), "a refused command writes nothing");
 }
+
+/// `seg3d synth --sequence` on the paper's preset at 160x120: `n` frames per sequence.
+fn synth_sequence(out: &Path, path: &str, frames: &str, extra: &[&str]) -> Output {
+    let mut args = vec!["synth", "--out", out.to_str().unwrap(), "--preset", "paper", "--seed", "2"];
+    args.extend_from_slice(&["--size", "160x120", "--focal", "131.25", "--sequence", path, "--frames", frames]);
+    args.extend_from_slice(extra);
+    seg3d(&args)
+}
+
+#[test]
+fn synth_sequence_writes_frames_and_poses_that_run_pairs_by_time() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("seqs");
+    ok(&synth_sequence(&out, "orbit", "3", &[]));
+    let dir = out.join("sequence_0000");
+    for f in ["camera.json", "poses.txt", "ground_truth.json"] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    assert!(!dir.join("poses_true.txt").exists(), "no pose error, no second trajectory");
+    for sub in ["color", "depth", "labels"] {
+        let mut names: Vec<String> =
+            std::fs::read_dir(dir.join(sub)).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+        names.sort();
+        assert_eq!(names, ["000000.png", "000001.png", "000002.png"], "{sub}/");
+    }
+    let record = json(&out.join("synth.json"));
+    assert_eq!(record["sequences"], serde_json::json!(["sequence_0000"]));
+    assert_eq!((record["sequence"]["path"].as_str(), record["sequence"]["frames"].as_u64()), (Some("orbit"), Some(3)));
+    let gt = json(&dir.join("ground_truth.json"));
+    assert_eq!(gt["camera"], json(&dir.join("camera.json")));
+    assert_eq!(gt["path"]["kind"], "orbit");
+
+    // `seg3d run` pairs each frame with its pose by the timestamp its file name stands for.
+    let run_out = tmp.path().join("run");
+    let d = s(&dir);
+    let o = seg3d(&[
+        "run",
+        "--sequence",
+        &d,
+        "--camera",
+        &format!("{d}/camera.json"),
+        "--poses",
+        &format!("{d}/poses.txt"),
+        "--weights",
+        &seg3d_testkit::repo_root().join("models/d2_paper_prn_r18n.safetensors").display().to_string(),
+        "--out",
+        &s(&run_out),
+    ]);
+    ok(&o);
+    for (k, frame) in gt["frames"].as_array().unwrap().iter().enumerate() {
+        // Each frame's outputs go to a folder named by its file's stem.
+        let stem = frame["file_name"].as_str().unwrap().strip_suffix(".png").unwrap();
+        let report = json(&run_out.join(stem).join("report.json"));
+        let world = &report["frames"][0];
+        assert_eq!(world["frame_id"], "world");
+        let (t, r) = (&world["camera_to_frame"]["translation"], &world["camera_to_frame"]["rotation"]);
+        let (tt, tr) =
+            (&frame["camera_to_world"]["position_world_m"], &frame["camera_to_world"]["rotation_camera_to_world"]);
+        for i in 0..3 {
+            assert!((t[i].as_f64().unwrap() - tt[i].as_f64().unwrap()).abs() < 1e-12, "frame {k}: {t} vs {tt}");
+            for j in 0..3 {
+                let (a, b) = (r[i][j].as_f64().unwrap(), tr[i][j].as_f64().unwrap());
+                assert!((a - b).abs() < 1e-12, "frame {k}: rotation {r} vs {tr}");
+            }
+        }
+    }
+}
+
+#[test]
+fn synth_sequence_same_seed_same_bytes_and_pose_error_keeps_the_true_poses() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let extra = ["--count", "2", "--noise", "--pose-noise", "0.01", "0.5", "--pose-drift", "0.002", "0.1"];
+    ok(&synth_sequence(&a, "handheld", "2", &extra));
+    ok(&synth_sequence(&b, "handheld", "2", &extra));
+    for seq in ["sequence_0000", "sequence_0001"] {
+        let files =
+            ["poses.txt", "poses_true.txt", "ground_truth.json", "camera.json", "color/000001.png", "depth/000001.png"];
+        for f in files {
+            let x = std::fs::read(a.join(seq).join(f)).unwrap();
+            assert!(x == std::fs::read(b.join(seq).join(f)).unwrap(), "{seq}/{f} differs for the same seed");
+        }
+        let gt = json(&a.join(seq).join("ground_truth.json"));
+        assert_eq!(gt["pose_error"]["noise_m"], 0.01);
+        assert_eq!(gt["path"]["kind"], "handheld");
+        assert!(gt["noise"]["disparity"].is_object(), "the paper preset's sensor noise");
+        // poses_true.txt holds the poses the frames were rendered from; poses.txt other ones.
+        let lines = |f: &str| std::fs::read_to_string(a.join(seq).join(f)).unwrap();
+        let true_line = lines("poses_true.txt").lines().nth(3).unwrap().to_string();
+        let p = &gt["frames"][1]["camera_to_world"]["position_world_m"];
+        assert!(true_line.starts_with(&format!("1 {} {} {} ", p[0], p[1], p[2])), "{true_line} vs {p}");
+        assert_ne!(lines("poses.txt"), lines("poses_true.txt"));
+    }
+    // --force over the same sequences rewrites the same bytes.
+    let before = std::fs::read(a.join("sequence_0000/labels/000001.png")).unwrap();
+    let o = synth_sequence(&a, "handheld", "2", &extra);
+    assert_eq!(o.status.code(), Some(3), "{}", text(&o));
+    ok(&synth_sequence(&a, "handheld", "2", &[&extra[..], &["--force"]].concat()));
+    assert_eq!(std::fs::read(a.join("sequence_0000/labels/000001.png")).unwrap(), before);
+}
+
+#[test]
+fn synth_sequence_options_are_refused_by_flag() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = tmp.path().join("x");
+    let o = o.to_str().unwrap();
+    let bad = |extra: &[&str], message: &str| {
+        let mut args = vec!["synth", "--out", o, "--size", "96x72", "--sequence", "orbit"];
+        args.extend_from_slice(extra);
+        fails_with(&args, 2, message);
+    };
+    bad(&["--frames", "0"], "--frames (`frames`) = 0 must be between 1 and 1000000");
+    bad(&["--pose-noise", "-0.01", "1"], "--pose-noise (`pose_error.noise_m`) = -0.01 must be finite, >= 0");
+    bad(&["--pose-noise", "0.01", "-1"], "--pose-noise (`pose_error.noise_deg`) = -1");
+    bad(&["--pose-drift", "0.001", "NaN"], "--pose-drift (`pose_error.drift_deg_per_frame`) = NaN");
+    fails_with(&["synth", "--out", o, "--sequence", "spiral"], 2, "invalid value 'spiral'");
+    fails_with(
+        &["synth", "--out", o, "--pose-noise", "0.01", "1"],
+        2,
+        "--pose-noise applies to sequences only; add --sequence",
+    );
+    fails_with(&["synth", "--out", o, "--frames", "10"], 2, "--frames applies to sequences only; add --sequence");
+    fails_with(&["synth", "--out", o, "--pose-drift", "0.01", "1"], 2, "--pose-drift applies to sequences only");
+    assert!(!Path::new(o).exists(), "a refused command writes nothing");
+}

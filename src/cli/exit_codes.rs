@@ -31,8 +31,13 @@ pub fn exit_code(e: &Error) -> u8 {
         Error::Core(_) | Error::Lift(_) => EXIT_INPUT,
         Error::Io(io) | Error::Viewer(ViewerError::Io(io)) => io_exit_code(io),
         Error::Viewer(_) => EXIT_INPUT,
-        Error::Synth(SynthError::InvalidConfig(_) | SynthError::Layout(_)) => EXIT_INPUT,
-        Error::Synth(SynthError::OutputExists { .. }) => EXIT_OUTPUT_EXISTS,
+        Error::Synth(
+            SynthError::InvalidConfig(_)
+            | SynthError::InvalidField { .. }
+            | SynthError::Format { .. }
+            | SynthError::Layout(_),
+        ) => EXIT_INPUT,
+        Error::Synth(SynthError::OutputExists { .. } | SynthError::StaleFile { .. }) => EXIT_OUTPUT_EXISTS,
         Error::Synth(_) => EXIT_OTHER,
         Error::Write { .. } => EXIT_OTHER,
     }

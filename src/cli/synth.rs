@@ -5,13 +5,14 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 use seg3d::Result;
 use seg3d::synth::{Preset, SynthOptions};
-use seg3d_synth::SizeMode;
+use seg3d_synth::{PathKind, SizeMode};
 
 use super::flags::{parse_count_range, parse_size};
 
 #[derive(Args)]
 pub struct SynthArgs {
-    /// Output folder; scene i goes to DIR/scene_iiii (refused if DIR exists, unless --force).
+    /// Output folder; scene i goes to DIR/scene_iiii, sequence i to DIR/sequence_iiii (refused if
+    /// DIR exists, unless --force).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Seed: the same seed (and options) gives the same bytes.
@@ -57,6 +58,40 @@ pub struct SynthArgs {
     /// Write into an existing folder, replacing the scenes' files.
     #[arg(long)]
     force: bool,
+    /// Write posed RGB-D sequences instead of single scenes: each scene seen from --frames
+    /// poses along a camera path, `orbit` (a full circle at one distance and elevation) or
+    /// `handheld` (a 150-220 degree arc, distance and elevation drifting within their ranges,
+    /// the look-at point wobbling by a few cm); color/, depth/, labels/, poses.txt (TUM),
+    /// camera.json and ground_truth.json per sequence.
+    #[arg(long, value_enum, value_name = "PATH")]
+    sequence: Option<SequenceArg>,
+    /// Frames per sequence (default 60).
+    #[arg(long, value_name = "N")]
+    frames: Option<u32>,
+    /// Error on the poses written to poses.txt (the frames are rendered from the true ones,
+    /// written to poses_true.txt): per-frame noise, σ per axis in metres and σ per rotation
+    /// axis in degrees.
+    #[arg(long, num_args = 2, value_names = ["M", "DEG"], allow_negative_numbers = true)]
+    pose_noise: Option<Vec<f64>>,
+    /// Drift of the written poses: frame k is k times M metres and DEG degrees off (a random
+    /// direction and axis per sequence).
+    #[arg(long, num_args = 2, value_names = ["M", "DEG"], allow_negative_numbers = true)]
+    pose_drift: Option<Vec<f64>>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum SequenceArg {
+    Orbit,
+    Handheld,
+}
+
+impl From<SequenceArg> for PathKind {
+    fn from(s: SequenceArg) -> PathKind {
+        match s {
+            SequenceArg::Orbit => PathKind::Orbit,
+            SequenceArg::Handheld => PathKind::Handheld,
+        }
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -104,6 +139,10 @@ pub fn synth(a: SynthArgs) -> Result<()> {
         sizes: a.sizes.into(),
         noise: a.noise,
         force: a.force,
+        sequence: a.sequence.map(PathKind::from),
+        frames: a.frames,
+        pose_noise: a.pose_noise.map(|v| (v[0], v[1])),
+        pose_drift: a.pose_drift.map(|v| (v[0], v[1])),
     };
     seg3d::synth::run(&opts).map(|_| ())
 }

@@ -29,6 +29,8 @@ pub enum OptionField {
     Extrinsics,
     /// Permission to write into an existing output folder.
     Force,
+    /// Frames per synthetic sequence.
+    Frames,
     /// [`ModelOptions::max_detections`](crate::ModelOptions::max_detections).
     MaxDetections,
     /// [`ModelOptions::max_size`](crate::ModelOptions::max_size).
@@ -41,8 +43,14 @@ pub enum OptionField {
     Out,
     /// A camera trajectory file.
     Poses,
+    /// Drift of a synthetic sequence's written poses per frame (metres, degrees).
+    PoseDrift,
+    /// Noise of a synthetic sequence's written poses (metres, degrees).
+    PoseNoise,
     /// [`ModelOptions::score_thresh`](crate::ModelOptions::score_thresh).
     ScoreThresh,
+    /// The camera path of a synthetic sequence (orbit, handheld).
+    Sequence,
     /// [`ModelOptions::subdivision_steps`](crate::ModelOptions::subdivision_steps).
     SubdivisionSteps,
     /// A weights file.
@@ -60,13 +68,17 @@ impl OptionField {
             OptionField::Device => "device",
             OptionField::Extrinsics => "extrinsics",
             OptionField::Force => "force",
+            OptionField::Frames => "frames",
             OptionField::MaxDetections => "max_detections",
             OptionField::MaxSize => "max_size",
             OptionField::MaxTimeDifferenceS => "max_time_difference_s",
             OptionField::MinSize => "min_size",
             OptionField::Out => "out",
             OptionField::Poses => "poses",
+            OptionField::PoseDrift => "pose_drift",
+            OptionField::PoseNoise => "pose_noise",
             OptionField::ScoreThresh => "score_thresh",
+            OptionField::Sequence => "sequence",
             OptionField::SubdivisionSteps => "subdivision_steps",
             OptionField::Weights => "weights",
         }
