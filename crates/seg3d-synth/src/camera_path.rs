@@ -95,6 +95,8 @@ impl Wave {
 }
 
 /// A camera path and its parameters (what `ground_truth.json` records under `path`).
+// One per sequence, made once: the hand-held variant's size costs nothing worth a box.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum CameraPath {
