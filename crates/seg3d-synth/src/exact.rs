@@ -150,15 +150,19 @@ mod tests {
             assert!((a - b).abs() < 1e-15, "{q:?}");
         }
         assert_eq!(rotation_vector_deg(&Vector3::zeros()), Matrix3::identity());
-        // Each branch of Shepperd's method against nalgebra's own conversion (180 degrees about
-        // x, y and z, where the trace is -1, and a generic rotation).
+        // Each branch of Shepperd's method (180 degrees about x, y and z, where the trace is -1,
+        // and a generic rotation): the quaternion's own matrix is the rotation.
         for w in [[180.0, 0.0, 0.0], [0.0, 180.0, 0.0], [0.0, 0.0, 180.0], [20.0, -35.0, 50.0]] {
             let m = rotation_vector_deg(&Vector3::from(w));
-            let want = seg3d_core::nalgebra::UnitQuaternion::from_matrix(&m);
-            let s = if want.w < 0.0 { -1.0 } else { 1.0 };
             let got = quaternion_xyzw(&m);
-            let dot = got[0] * want.i * s + got[1] * want.j * s + got[2] * want.k * s + got[3] * want.w * s;
-            assert!((dot.abs() - 1.0).abs() < 1e-12, "{w:?}: {got:?} vs {want:?}");
+            let [x, y, z, qw] = got;
+            #[rustfmt::skip]
+            let back = Matrix3::new(
+                1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - qw * z), 2.0 * (x * z + qw * y),
+                2.0 * (x * y + qw * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - qw * x),
+                2.0 * (x * z - qw * y), 2.0 * (y * z + qw * x), 1.0 - 2.0 * (x * x + y * y),
+            );
+            assert!((back - m).abs().max() < 1e-15, "{w:?}: {got:?}");
             assert!(got[3] >= 0.0);
         }
     }
