@@ -2,8 +2,8 @@
 """The object map's figures (issue 28): held-out synthetic sequences in the paper's setting.
 
 Makes `--count` sequences with `seg3d synth --sequence` (half orbits, half hand-held paths;
-`--frames` frames each, 640x480, the paper's preset with its Kinect-like noise, seed 9100,
-never used in training), maps each with `seg3d map --ground-truth` under three conditions and
+`--frames` frames each, 640x480, the paper's preset with its Kinect-like noise, seed 9200:
+never used in training, nor in tuning the map, which used seed 9100), maps each with `seg3d map --ground-truth` under three conditions and
 prints one table per condition:
 
 - `gt`: ground-truth masks (label images), exact poses: what the fusion can do;
@@ -27,7 +27,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 MODEL = ROOT / "models" / "d2_paper_prn_r18n.safetensors"
-SEED = 9100
+SEED = 9200
 
 
 def pct(values, q):

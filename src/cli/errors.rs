@@ -50,6 +50,7 @@ pub fn map_flag(field: &str) -> Option<&'static str> {
     match field {
         "voxel_m" => Some("--voxel-mm"),
         "min_iou" => Some("--min-iou"),
+        "min_score" => Some("--min-score"),
         "class_gate" => Some("--class-gate"),
         "min_views" => Some("--min-views"),
         "min_existence" => Some("--min-existence"),

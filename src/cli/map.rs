@@ -50,6 +50,9 @@ pub struct MapArgs {
     /// Voxel side of an object's fused geometry, millimetres (default 2).
     #[arg(long, value_name = "MM")]
     voxel_mm: Option<f64>,
+    /// Detections scoring below this are left out of the map (default 0.5).
+    #[arg(long, value_name = "X")]
+    min_score: Option<f64>,
     /// Smallest mask IoU between a detection and an object's rendering to match (default 0.2).
     #[arg(long, value_name = "X")]
     min_iou: Option<f64>,
@@ -83,6 +86,7 @@ impl MapArgs {
         MapConfig {
             voxel_m: self.voxel_mm.map_or(d.voxel_m, |v| v * 1e-3),
             min_iou: self.min_iou.unwrap_or(d.min_iou),
+            min_score: self.min_score.unwrap_or(d.min_score),
             class_gate: self.class_gate.unwrap_or(d.class_gate),
             min_views: self.min_views.unwrap_or(d.min_views),
             min_existence: self.min_existence.unwrap_or(d.min_existence),

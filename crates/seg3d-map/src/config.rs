@@ -19,6 +19,12 @@ pub struct MapConfig {
     pub max_voxels_per_object: usize,
     /// Most background voxels (default 2 000 000); beyond it new ones are dropped.
     pub max_background_voxels: usize,
+    /// Detections scoring below this are left out of the map (default 0.5): a detector run for
+    /// recall (COCO AP) keeps low-score guesses that would each start an object.
+    pub min_score: f64,
+    /// A detection whose mask overlaps a higher-scoring one's by at least this IoU (any class)
+    /// is the same object detected twice and is left out (default 0.5).
+    pub max_mask_overlap: f64,
     /// Smallest mask IoU between a detection and an object's rendering for them to match
     /// (default 0.2).
     pub min_iou: f64,
@@ -59,6 +65,8 @@ impl Default for MapConfig {
             background_voxel_m: 0.02,
             max_voxels_per_object: 250_000,
             max_background_voxels: 2_000_000,
+            min_score: 0.5,
+            max_mask_overlap: 0.5,
             min_iou: 0.2,
             class_gate: 0.3,
             render_cell_px: 4,
@@ -92,6 +100,8 @@ impl MapConfig {
         positive("background_voxel_m", self.background_voxel_m, 10.0)?;
         positive("depth_tolerance_m", self.depth_tolerance_m, 10.0)?;
         fraction("min_iou", self.min_iou)?;
+        fraction("min_score", self.min_score)?;
+        fraction("max_mask_overlap", self.max_mask_overlap)?;
         fraction("class_gate", self.class_gate)?;
         fraction("min_existence", self.min_existence)?;
         fraction("merge_overlap", self.merge_overlap)?;

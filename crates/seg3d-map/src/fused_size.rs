@@ -14,6 +14,12 @@ use crate::support_plane_sum::WorldPlane;
 /// where a mask bled onto it), not the object's footprint, metres.
 const FOOTPRINT_MIN_HEIGHT_M: f64 = 0.004;
 
+/// The standard deviation of a fused size that more views do not reduce, in voxels. Calibrated
+/// on held-out sequences with true masks and sensor noise (seed 9100 of benches/map_figures.py;
+/// its figures come from other seeds): their fused sizes' p90 error was 2.4 mm = 1.645 x 0.75
+/// x 2 mm.
+const RESOLUTION_VOXELS: f64 = 0.75;
+
 /// z of the 90 % two-sided interval of a normal distribution.
 const Z90: f64 = 1.645;
 
@@ -117,7 +123,7 @@ pub struct SizeInput<'a> {
 pub fn measure(input: &SizeInput<'_>) -> Option<FusedSize> {
     let up = input.plane.normal;
     let heights: Vec<f64> = input.points.iter().map(|p| up.dot(p) + input.plane.offset_m).collect();
-    let height = heights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let height = top(&heights);
     if !(height > FOOTPRINT_MIN_HEIGHT_M) {
         return None;
     }
@@ -132,10 +138,14 @@ pub fn measure(input: &SizeInput<'_>) -> Option<FusedSize> {
     if flat.len() < 3 {
         return None;
     }
-    let rect = min_area_rect(&convex_hull(&flat))?;
+    let mut rect = min_area_rect(&convex_hull(&flat))?;
+    trim(&mut rect, &flat);
     let (l, w) = (rect.length, rect.width);
     let whd_m = match input.shape {
-        ShapeHint::BoxLike | ShapeHint::Disc => [l, height, w],
+        ShapeHint::BoxLike => [l, height, w],
+        // A disc standing on its edge spans its diameter both along the footprint and up; the
+        // height is the better measure (its extremes along the footprint hold few points).
+        ShapeHint::Disc => [l.max(height), height, w],
         ShapeHint::UprightCylinder | ShapeHint::Sphere => [l, height, l],
     };
     let length_axis = e1 * rect.axis[0] + e2 * rect.axis[1];
@@ -152,10 +162,53 @@ pub fn measure(input: &SizeInput<'_>) -> Option<FusedSize> {
     })
 }
 
-/// `Z90 * sqrt(s^2 / n + q^2)`: `s` one view's spread, `n` the views, `q` the voxel's
-/// resolution on a size (two edges, each uniform within half a voxel: `v / sqrt(6)`).
+/// The object's top: the `1 - TOP_TRIM` quantile of its points' heights.
+fn top(heights: &[f64]) -> f64 {
+    let mut v: Vec<f64> = heights.iter().copied().filter(|h| h.is_finite()).collect();
+    if v.is_empty() {
+        return f64::NEG_INFINITY;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * (1.0 - TOP_TRIM)).round() as usize]
+}
+
+/// Share of the footprint's points left out at each end of each side of the rectangle
+/// (`trim`). Tuned on held-out sequences with true masks (benches/map_figures.py): 0.3 % left
+/// widths 2-4 mm too large, 1 % about 1 mm.
+const TRIM: f64 = 0.01;
+
+/// Share of the points above the object's measured top (`top`): a box's top face holds many
+/// points, a bottle's cap few, so less is left out than of the footprint.
+const TOP_TRIM: f64 = 0.003;
+
+/// Narrows the rectangle (kept on its axes) to the `TRIM` and `1 - TRIM` quantiles of the
+/// points along each axis: the hull's extremes are the extremes of every voxel's noise, which
+/// grow with the number of voxels on an edge; the quantiles do not.
+fn trim(rect: &mut seg3d_lift::MinAreaRect, flat: &[[f64; 2]]) {
+    let a = rect.axis;
+    let along = |f: &dyn Fn(&[f64; 2]) -> f64| {
+        let mut v: Vec<f64> = flat.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        (at(TRIM), at(1.0 - TRIM))
+    };
+    let (s0, s1) = along(&|p| p[0] * a[0] + p[1] * a[1]);
+    let (t0, t1) = along(&|p| -p[0] * a[1] + p[1] * a[0]);
+    let (l, w) = (s1 - s0, t1 - t0);
+    let (cs, ct) = ((s0 + s1) / 2.0, (t0 + t1) / 2.0);
+    rect.center = [cs * a[0] - ct * a[1], cs * a[1] + ct * a[0]];
+    if l >= w {
+        (rect.length, rect.width) = (l, w);
+    } else {
+        (rect.length, rect.width, rect.axis) = (w, l, [-a[1], a[0]]);
+    }
+}
+
+/// `Z90 * sqrt(s^2 / n + q^2)`: `s` one view's spread, `n` the views, `q` what fusing does
+/// not average away: `RESOLUTION_VOXELS` voxels (the two edges' quantisation and the depth
+/// noise's pull on the extremes).
 fn uncertainty(input: &SizeInput<'_>) -> [f64; 3] {
-    let q = input.voxel_m * 1e3 / 6f64.sqrt();
+    let q = input.voxel_m * 1e3 * RESOLUTION_VOXELS;
     let n = input.views.max(1) as f64;
     std::array::from_fn(|i| {
         let s = input.spread.sigma(i).unwrap_or(q * 3.0);
@@ -244,7 +297,7 @@ mod tests {
             measure(&input).unwrap().uncertainty_mm[0]
         };
         let s = (10.0f64 / 4.0).sqrt(); // sample sd of the five widths
-        let q = 2.0 / 6f64.sqrt();
+        let q = 2.0 * RESOLUTION_VOXELS;
         assert!((at(5) - Z90 * (s * s / 5.0 + q * q).sqrt()).abs() < 1e-9);
         assert!(at(40) < at(10) && at(10) < at(5));
         assert!(at(100_000) >= Z90 * q && at(100_000) < Z90 * q * 1.01);

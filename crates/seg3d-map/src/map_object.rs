@@ -120,6 +120,11 @@ impl MapObject {
         self.grid.occupied(self.voxel_views(config)).map(|(_, p, _)| p).collect()
     }
 
+    /// The occupied voxels' keys and means, world frame.
+    pub fn occupied(&self, config: &MapConfig) -> Vec<(crate::voxel_grid::VoxelKey, Vector3<f64>)> {
+        self.grid.occupied(self.voxel_views(config)).map(|(k, p, _)| (k, p)).collect()
+    }
+
     /// The occupied voxels as a coloured cloud, world frame.
     pub fn cloud(&self, config: &MapConfig) -> PointCloud {
         let mut cloud = PointCloud::with_capacity(self.grid.len(), true);

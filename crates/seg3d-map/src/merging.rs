@@ -1,18 +1,22 @@
 //! Duplicates: two objects of the same class whose occupied voxels overlap are one object seen
 //! twice (a detection that missed its match); the younger is merged into the older.
 
-use std::collections::HashSet;
+use std::collections::HashSet as StdHashSet;
+use std::hash::BuildHasherDefault;
 
 use crate::association::class_allows;
 use crate::config::MapConfig;
 use crate::map_object::MapObject;
 #[cfg(test)]
 use crate::voxel_grid::VoxelGrid;
-use crate::voxel_grid::VoxelKey;
+use crate::voxel_grid::{KeyHasher, VoxelKey};
+
+/// A set of voxel keys, hashed with [`KeyHasher`].
+pub type KeySet = StdHashSet<VoxelKey, BuildHasherDefault<KeyHasher>>;
 
 /// The share of `a`'s occupied voxels that have an occupied voxel of `b` at or beside them
 /// (the six face neighbours).
-pub fn overlap(a: &HashSet<VoxelKey>, b: &HashSet<VoxelKey>) -> f64 {
+pub fn overlap(a: &KeySet, b: &KeySet) -> f64 {
     if a.is_empty() {
         return 0.0;
     }
@@ -25,30 +29,35 @@ pub fn overlap(a: &HashSet<VoxelKey>, b: &HashSet<VoxelKey>) -> f64 {
     a.iter().filter(|k| near(k)).count() as f64 / a.len() as f64
 }
 
-fn occupied_keys(o: &MapObject, config: &MapConfig) -> HashSet<VoxelKey> {
+fn occupied_keys(o: &MapObject, config: &MapConfig) -> KeySet {
     o.grid.occupied(o.voxel_views(config)).map(|(k, _, _)| k).collect()
 }
 
-/// Merges every pair of objects that are duplicates, the younger into the older, until none
-/// is left; returns `(absorbed, into)` ids in the order merged.
-pub fn merge_duplicates(objects: &mut Vec<MapObject>, config: &MapConfig) -> Vec<(u64, u64)> {
+/// Merges every pair of objects that are duplicates, one of them among `touched` (the ids a
+/// frame changed: only those can have become duplicates), the younger into the older, until
+/// none is left; returns `(absorbed, into)` ids in the order merged.
+pub fn merge_duplicates(objects: &mut Vec<MapObject>, config: &MapConfig, touched: &[u64]) -> Vec<(u64, u64)> {
     let mut merged = Vec::new();
+    let mut touched = touched.to_vec();
     'again: loop {
-        let keys: Vec<HashSet<VoxelKey>> = objects.iter().map(|o| occupied_keys(o, config)).collect();
-        let bounds: Vec<Option<(VoxelKey, VoxelKey)>> = keys.iter().map(|k| key_bounds(k)).collect();
         for i in 0..objects.len() {
-            for j in i + 1..objects.len() {
+            if !touched.contains(&objects[i].id) {
+                continue;
+            }
+            for j in 0..objects.len() {
                 let same = class_allows(&objects[i], objects[j].class_name(), config)
                     || class_allows(&objects[j], objects[i].class_name(), config);
-                if !same || !touching(bounds[i], bounds[j]) {
+                if i == j || !same || !touching(objects[i].grid.bounds(), objects[j].grid.bounds()) {
                     continue;
                 }
-                let (small, large) = if keys[i].len() <= keys[j].len() { (i, j) } else { (j, i) };
-                if overlap(&keys[small], &keys[large]) >= config.merge_overlap {
+                let (a, b) = (occupied_keys(&objects[i], config), occupied_keys(&objects[j], config));
+                let (small, large) = if a.len() <= b.len() { (&a, &b) } else { (&b, &a) };
+                if overlap(small, large) >= config.merge_overlap {
                     let (old, young) = if objects[i].id < objects[j].id { (i, j) } else { (j, i) };
                     let y = objects.remove(young);
                     let into = if young < old { old - 1 } else { old };
                     merged.push((y.id, objects[into].id));
+                    touched.push(objects[into].id);
                     objects[into].absorb(y);
                     continue 'again;
                 }
@@ -56,14 +65,6 @@ pub fn merge_duplicates(objects: &mut Vec<MapObject>, config: &MapConfig) -> Vec
         }
         return merged;
     }
-}
-
-fn key_bounds(keys: &HashSet<VoxelKey>) -> Option<(VoxelKey, VoxelKey)> {
-    let mut it = keys.iter();
-    let first = *it.next()?;
-    Some(it.fold((first, first), |(lo, hi), k| {
-        (std::array::from_fn(|i| lo[i].min(k[i])), std::array::from_fn(|i| hi[i].max(k[i])))
-    }))
 }
 
 fn touching(a: Option<(VoxelKey, VoxelKey)>, b: Option<(VoxelKey, VoxelKey)>) -> bool {
@@ -78,7 +79,7 @@ mod tests {
     use super::*;
     use nalgebra::Vector3;
 
-    fn keys_of(grid: &VoxelGrid) -> HashSet<VoxelKey> {
+    fn keys_of(grid: &VoxelGrid) -> KeySet {
         grid.occupied(1).map(|(k, _, _)| k).collect()
     }
 
@@ -95,6 +96,6 @@ mod tests {
             b.add(&Vector3::new(i as f64 * 0.01 + 0.005, 0.5, 0.005), None, 0);
         }
         assert_eq!(overlap(&keys_of(&a), &keys_of(&b)), 0.5);
-        assert_eq!(overlap(&HashSet::new(), &keys_of(&b)), 0.0);
+        assert_eq!(overlap(&KeySet::default(), &keys_of(&b)), 0.0);
     }
 }

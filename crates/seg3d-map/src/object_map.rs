@@ -12,12 +12,27 @@ use crate::config::MapConfig;
 use crate::error::{MapError, Result};
 use crate::map_object::{MapObject, ObjectSummary, ViewEvidence};
 use crate::merging::merge_duplicates;
-use crate::rendering::{Cells, View, render};
-use crate::voxel_grid::VoxelGrid;
+use crate::rendering::{Cells, View, iou, render};
+use crate::voxel_grid::{KeyMap, VoxelGrid, VoxelKey};
 
 /// Background pixels fused: one in this many along each image axis (the background grid's
 /// voxels are far larger than a pixel's footprint).
 const BACKGROUND_STRIDE: u32 = 4;
+
+/// The rendering for association projects one point per block of this many voxels a side
+/// (their mean): cells are several pixels wide, so finer points only cost time.
+const RENDER_COARSENING: i32 = 4;
+
+/// The means of `points` (with their voxel keys) per block of `n` voxels a side.
+fn coarse_means(points: &[(VoxelKey, Vector3<f64>)], n: i32) -> Vec<Vector3<f64>> {
+    let mut sums: KeyMap<(Vector3<f64>, u32)> = KeyMap::default();
+    for (k, p) in points {
+        let e = sums.entry(k.map(|x| x.div_euclid(n))).or_insert((Vector3::zeros(), 0));
+        e.0 += p;
+        e.1 += 1;
+    }
+    sums.into_values().map(|(s, c)| s / c as f64).collect()
+}
 
 /// A miss is counted only where the mask is absent this many pixels around the voxel's pixel
 /// too: an outline a pixel or two off is not evidence against a voxel.
@@ -51,8 +66,11 @@ pub struct FrameAssociation {
     pub frame: usize,
     /// Per detection, in order: the object it was fused into (`None`: it had no points).
     pub object_ids: Vec<Option<u64>>,
-    /// Per detection: the IoU of its match (`None`: it started an object or had no points).
+    /// Per detection: the IoU of its match (`None`: it started an object, had no points or was
+    /// left out).
     pub ious: Vec<Option<f64>>,
+    /// Detections left out: below `min_score`, or the same object as a higher-scoring one.
+    pub ignored: Vec<usize>,
     /// Objects it started.
     pub created: Vec<u64>,
     /// Objects expected visible that nothing detected.
@@ -132,20 +150,29 @@ impl ObjectMap {
             depth_tolerance_m: self.config.depth_tolerance_m,
         };
         let cells = Cells::new(f.camera.width, f.camera.height, self.config.render_cell_px);
-        let points: Vec<Vec<Vector3<f64>>> = self.objects.iter().map(|o| o.points(&self.config)).collect();
-        let renders = render(&points, self.config.voxel_m, &view, &cells);
+        let occupied: Vec<Vec<(VoxelKey, Vector3<f64>)>> =
+            self.objects.iter().map(|o| o.occupied(&self.config)).collect();
+        let coarse: Vec<Vec<Vector3<f64>>> = occupied.iter().map(|v| coarse_means(v, RENDER_COARSENING)).collect();
+        let renders = render(&coarse, self.config.voxel_m * RENDER_COARSENING as f64, &view, &cells);
         let det_cells: Vec<Vec<u32>> = f.instances.iter().map(|i| cells.of_mask(&i.mask)).collect();
-        let cands: Vec<Candidate<'_>> = f
-            .instances
-            .iter()
-            .zip(&det_cells)
-            .map(|(i, c)| Candidate { class_name: &i.class_name, cells: c })
-            .collect();
-        let matches = associate(&cands, &self.objects, &renders, &self.config);
-        let mut out = FrameAssociation { frame: f.index, ..FrameAssociation::default() };
+        let ignored = self.left_out(f.instances, &det_cells);
+        let kept: Vec<usize> = (0..f.instances.len()).filter(|d| !ignored.contains(d)).collect();
+        let cands: Vec<Candidate<'_>> =
+            kept.iter().map(|&d| Candidate { class_name: &f.instances[d].class_name, cells: &det_cells[d] }).collect();
+        let mut matches = vec![None; f.instances.len()];
+        for (&d, m) in kept.iter().zip(associate(&cands, &self.objects, &renders, &self.config)) {
+            matches[d] = m;
+        }
+        let mut out = FrameAssociation { frame: f.index, ignored, ..FrameAssociation::default() };
         let mut matched = vec![false; self.objects.len()];
         for (d, m) in matches.iter().enumerate() {
-            let (id, iou) = self.fuse_detection(f, d, *m, &view, &mut out.created, &mut matched);
+            if out.ignored.contains(&d) {
+                out.object_ids.push(None);
+                out.ious.push(None);
+                continue;
+            }
+            let seen = m.map(|(o, _)| occupied[o].as_slice()).unwrap_or(&[]);
+            let (id, iou) = self.fuse_detection(f, d, *m, (&view, seen), &mut out.created, &mut matched);
             out.object_ids.push(id);
             out.ious.push(iou);
         }
@@ -157,7 +184,8 @@ impl ObjectMap {
             }
         }
         out.removed = self.prune();
-        out.merged = merge_duplicates(&mut self.objects, &self.config);
+        let touched: Vec<u64> = out.object_ids.iter().flatten().copied().collect();
+        out.merged = merge_duplicates(&mut self.objects, &self.config, &touched);
         for (a, into) in &out.merged {
             for id in out.object_ids.iter_mut().flatten() {
                 if id == a {
@@ -176,7 +204,7 @@ impl ObjectMap {
         f: &MapFrame<'_>,
         d: usize,
         m: Option<(usize, f64)>,
-        view: &View<'_>,
+        (view, occupied): (&View<'_>, &[(VoxelKey, Vector3<f64>)]),
         created: &mut Vec<u64>,
         matched: &mut [bool],
     ) -> (Option<u64>, Option<f64>) {
@@ -189,7 +217,7 @@ impl ObjectMap {
             Some((o, iou)) => {
                 matched[o] = true;
                 let obj = &mut self.objects[o];
-                count_misses(obj, &f.instances[d], view);
+                count_misses(obj, occupied, &f.instances[d], view);
                 obj.add_view(&self.config, &evidence);
                 (Some(obj.id), Some(iou))
             }
@@ -201,6 +229,24 @@ impl ObjectMap {
                 (Some(id), None)
             }
         }
+    }
+
+    /// The detections left out: below `min_score`, or overlapping a higher-scoring kept one by
+    /// `max_mask_overlap` (on the association cells).
+    fn left_out(&self, instances: &[Instance], cells: &[Vec<u32>]) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..instances.len()).collect();
+        order.sort_by(|&a, &b| instances[b].score.total_cmp(&instances[a].score));
+        let (mut kept, mut out): (Vec<usize>, Vec<usize>) = (Vec::new(), Vec::new());
+        for d in order {
+            let low = (instances[d].score as f64) < self.config.min_score;
+            if low || kept.iter().any(|&k| iou(&cells[k], &cells[d]) >= self.config.max_mask_overlap) {
+                out.push(d);
+            } else {
+                kept.push(d);
+            }
+        }
+        out.sort_unstable();
+        out
     }
 
     /// Removes objects expected often enough whose existence fell below the threshold.
@@ -227,14 +273,13 @@ impl ObjectMap {
 
 /// Counts, for each voxel of `obj` the frame sees (its depth agrees), whether the detection's
 /// mask leaves it out (also `MISS_MARGIN_PX` around it).
-fn count_misses(obj: &mut MapObject, det: &Instance, view: &View<'_>) {
+fn count_misses(obj: &mut MapObject, occupied: &[(VoxelKey, Vector3<f64>)], det: &Instance, view: &View<'_>) {
     let mask = &det.mask;
     let (w, h) = (mask.width() as i64, mask.height() as i64);
     let inside = |u: i64, v: i64| u >= 0 && v >= 0 && u < w && v < h && mask.get(u as u32, v as u32);
-    let keys: Vec<_> = obj
-        .grid
-        .occupied(1)
-        .filter_map(|(k, p, _)| {
+    let keys: Vec<_> = occupied
+        .iter()
+        .filter_map(|&(k, p)| {
             let (u, v, q, d) = view.locate(&p)?;
             let seen = d > 0.0 && (d - view.measure(&q)).abs() < MISS_DEPTH_M;
             let (u, v) = (u as i64, v as i64);

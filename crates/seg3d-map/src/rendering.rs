@@ -37,10 +37,12 @@ impl Cells {
     pub fn of_mask(&self, mask: &Mask) -> Vec<u32> {
         let mut counts = vec![0u32; self.len()];
         let (w, h) = (mask.width(), mask.height());
-        for (i, &m) in mask.as_slice().iter().enumerate() {
-            if m {
-                let (u, v) = (i as u32 % w, i as u32 / w);
-                counts[((v / self.cell_px) * self.cols + u / self.cell_px) as usize] += 1;
+        let data = mask.as_slice();
+        for v in 0..h {
+            let row = &data[(v * w) as usize..((v + 1) * w) as usize];
+            let base = ((v / self.cell_px) * self.cols) as usize;
+            for (u, _) in row.iter().enumerate().filter(|(_, m)| **m) {
+                counts[base + u / self.cell_px as usize] += 1;
             }
         }
         let full = |c: usize| {

@@ -69,12 +69,13 @@ pub struct VoxelGrid {
     max_voxels: usize,
     voxels: KeyMap<Voxel>,
     dropped_points: u64,
+    bounds: Option<(VoxelKey, VoxelKey)>,
 }
 
 impl VoxelGrid {
     /// An empty grid of `voxel_m` voxels holding at most `max_voxels`.
     pub fn new(voxel_m: f64, max_voxels: usize) -> VoxelGrid {
-        VoxelGrid { voxel_m, max_voxels, voxels: KeyMap::default(), dropped_points: 0 }
+        VoxelGrid { voxel_m, max_voxels, voxels: KeyMap::default(), dropped_points: 0, bounds: None }
     }
 
     /// The voxel side, metres.
@@ -103,7 +104,10 @@ impl VoxelGrid {
                 self.dropped_points += 1;
                 return false;
             }
-            None => self.voxels.entry(key).or_default(),
+            None => {
+                self.grow_bounds(&key);
+                self.voxels.entry(key).or_default()
+            }
         };
         let d = p - corner;
         for (s, x) in voxel.offset_sum.iter_mut().zip([d.x, d.y, d.z]) {
@@ -120,6 +124,18 @@ impl VoxelGrid {
             voxel.last_view = view + 1;
         }
         true
+    }
+
+    fn grow_bounds(&mut self, k: &VoxelKey) {
+        self.bounds = Some(match self.bounds {
+            None => (*k, *k),
+            Some((lo, hi)) => (std::array::from_fn(|i| lo[i].min(k[i])), std::array::from_fn(|i| hi[i].max(k[i]))),
+        });
+    }
+
+    /// The smallest and largest key of every voxel ever held (the grid's box, in voxels).
+    pub fn bounds(&self) -> Option<(VoxelKey, VoxelKey)> {
+        self.bounds
     }
 
     /// Counts a view that saw voxel `key` outside the object's mask.
@@ -189,6 +205,7 @@ impl VoxelGrid {
                 }
                 None if full => self.dropped_points += o.points as u64,
                 None => {
+                    self.grow_bounds(&k);
                     self.voxels.insert(k, o);
                 }
             }

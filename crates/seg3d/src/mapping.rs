@@ -79,6 +79,9 @@ pub struct FrameLine<'a> {
     pub object_ids: &'a [Option<u64>],
     /// Per detection: the IoU with the object's rendering (`null`: a new object).
     pub ious: &'a [Option<f64>],
+    /// Detections left out (below the map's score threshold, or the same object as a
+    /// higher-scoring detection).
+    pub ignored: &'a [usize],
     /// Objects started, expected but missed, removed and merged in this frame.
     pub created: &'a [u64],
     /// See `created`.
@@ -210,6 +213,7 @@ impl<'a> SequenceMapper<'a> {
             detections: outputs::DetectionRecord::all_with(instances, &self.categories),
             object_ids: &a.object_ids,
             ious: &a.ious,
+            ignored: &a.ignored,
             created: &a.created,
             missed: &a.missed,
             removed: &a.removed,
