@@ -56,6 +56,11 @@ pub struct MapConfig {
     /// (fewer where the object has fewer views) and in at least as many views as it was seen
     /// outside the object's mask (default 2).
     pub min_voxel_views: u32,
+    /// ... and in at least this share of the object's views (default 0.05): depth noise puts
+    /// a point just outside a surface now and then, so over hundreds of views every voxel beside
+    /// the surface would gather a few. Every 50 views, voxels with under half this share that
+    /// no view has hit for 50 views are dropped, so an object's grid stays its surface's size.
+    pub min_voxel_share: f64,
 }
 
 impl Default for MapConfig {
@@ -77,6 +82,7 @@ impl Default for MapConfig {
             merge_overlap: 0.3,
             min_views: 3,
             min_voxel_views: 2,
+            min_voxel_share: 0.05,
         }
     }
 }
@@ -105,6 +111,7 @@ impl MapConfig {
         fraction("class_gate", self.class_gate)?;
         fraction("min_existence", self.min_existence)?;
         fraction("merge_overlap", self.merge_overlap)?;
+        fraction("min_voxel_share", self.min_voxel_share)?;
         if self.min_iou == 0.0 {
             return invalid("min_iou", self.min_iou, "must be above 0 (a detection must overlap what it matches)");
         }

@@ -11,6 +11,9 @@ use crate::fused_size::{self, FusedSize, SizeInput, ViewSpread, plane_axes};
 use crate::support_plane_sum::{PlaneSum, WorldPlane};
 use crate::voxel_grid::VoxelGrid;
 
+/// Every this many views, an object's grid drops the voxels noise made ([`MapConfig::min_voxel_share`]).
+const PRUNE_EVERY: u32 = 50;
+
 /// Azimuth bins of the directions an object was seen from, around its plane's normal.
 pub const DIRECTION_BINS: usize = 24;
 
@@ -112,7 +115,16 @@ impl MapObject {
 
     /// Views a voxel needs to count as the object's.
     pub fn voxel_views(&self, config: &MapConfig) -> u16 {
-        config.min_voxel_views.min(self.views).max(1) as u16
+        let share = (config.min_voxel_share * self.views as f64).ceil() as u32;
+        config.min_voxel_views.min(self.views).max(share).clamp(1, u16::MAX as u32) as u16
+    }
+
+    /// Drops voxels with under half the views' share `min_voxel_share` that no view has hit in
+    /// the last `PRUNE_EVERY` views (noise beside the surface).
+    fn prune_voxels(&mut self, config: &MapConfig, frame: usize) {
+        let least = config.min_voxel_share / 2.0 * self.views as f64;
+        let since = (frame as u32 + 1).saturating_sub(PRUNE_EVERY);
+        self.grid.retain(|v| v.views as f64 >= least || v.last_view > since);
     }
 
     /// The occupied voxels' means, world frame.
@@ -161,6 +173,9 @@ impl MapObject {
         }
         self.views += 1;
         self.last_frame = view.frame;
+        if self.views % PRUNE_EVERY == 0 {
+            self.prune_voxels(config, view.frame);
+        }
         if SIZE_MILESTONES.contains(&self.views)
             && let Some(s) = self.size(config)
         {

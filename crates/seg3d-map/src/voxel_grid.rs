@@ -212,6 +212,11 @@ impl VoxelGrid {
         }
     }
 
+    /// Keeps only the voxels `keep` accepts.
+    pub fn retain(&mut self, mut keep: impl FnMut(&Voxel) -> bool) {
+        self.voxels.retain(|_, v| keep(v));
+    }
+
     /// Keys of the voxels held.
     pub fn keys(&self) -> impl Iterator<Item = &VoxelKey> {
         self.voxels.keys()
