@@ -8,7 +8,9 @@ prints one table per condition:
 
 - `gt`: ground-truth masks (label images), exact poses: what the fusion can do;
 - `predicted`: the shipped paper-setting model's masks, exact poses;
-- `pose-noise`: predicted masks, poses with 1 cm and 1 degree of noise (`--pose-noise 0.01 1`).
+- `pose-noise`: predicted masks, poses with 1 cm and 1 degree of noise (`--pose-noise 0.01 1`);
+- `pose-drift`: predicted masks, poses drifting 1 mm and 0.1 degree a frame (`--pose-drift
+  0.001 0.1`: 6 cm and 6 degrees off by frame 60), what the map does when the poses are wrong.
 
 Figures: objects seen unoccluded in 5+ frames found exactly once (share), fragmented, merged,
 missed, false objects, id switches; fused |width| and |height| error pooled (median, p90) over
@@ -39,16 +41,19 @@ def pct(values, q):
     return v[lo] + (v[hi] - v[lo]) * (k - lo)
 
 
-def synth(seg3d, work, count, frames, pose_noise):
-    out = work / ("sequences_pose_noise" if pose_noise else "sequences")
+POSE_ERRORS = {"pose-noise": ["--pose-noise", "0.01", "1"], "pose-drift": ["--pose-drift", "0.001", "0.1"]}
+
+
+def synth(seg3d, work, count, frames, cond):
+    error = POSE_ERRORS.get(cond, [])
+    out = work / ("sequences_" + cond if error else "sequences")
     if out.exists():
         return sorted(out.glob("sequence_*"))
     half = count // 2
     for path, first, n in (("orbit", 0, half), ("handheld", half, count - half)):
         cmd = [seg3d, "synth", "--sequence", path, "--frames", str(frames), "--preset", "paper", "--noise",
                "--seed", str(SEED), "--first", str(first), "--count", str(n), "--out", str(out), "--force"]
-        if pose_noise:
-            cmd += ["--pose-noise", "0.01", "1"]
+        cmd += error
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return sorted(out.glob("sequence_*"))
 
@@ -106,11 +111,11 @@ def main():
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--work", type=Path, default=Path("/tmp/seg3d-map-figures"))
     ap.add_argument("--seg3d", default=str(ROOT / "target" / "debug" / "seg3d"))
-    ap.add_argument("--conditions", default="gt,predicted,pose-noise")
+    ap.add_argument("--conditions", default="gt,predicted,pose-noise,pose-drift")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     for cond in a.conditions.split(","):
-        seqs = synth(a.seg3d, a.work, a.count, a.frames, cond == "pose-noise")
+        seqs = synth(a.seg3d, a.work, a.count, a.frames, cond)
         masks = "gt" if cond == "gt" else "predicted"
         runs = [map_one(a.seg3d, s, a.work / "maps" / cond / s.name, masks) for s in seqs]
         report(cond, runs)

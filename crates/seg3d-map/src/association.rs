@@ -10,6 +10,8 @@ use crate::rendering::{Rendering, iou};
 pub struct Candidate<'a> {
     /// Class name.
     pub class_name: &'a str,
+    /// Other classes the detector gave the same mask.
+    pub alternatives: &'a [(String, f32)],
     /// Its mask's cells.
     pub cells: &'a [u32],
 }
@@ -23,7 +25,8 @@ pub fn class_allows(o: &MapObject, name: &str, config: &MapConfig) -> bool {
     o.class_name() == name || o.probability_of(name) >= config.class_gate
 }
 
-/// Matches detections to objects (their renderings in the same order).
+/// Matches detections to objects (their renderings in the same order). A detection may match
+/// an object its class, or one of its alternatives, is allowed for.
 pub fn associate(
     dets: &[Candidate<'_>],
     objects: &[MapObject],
@@ -36,7 +39,11 @@ pub fn associate(
             objects
                 .iter()
                 .zip(renders)
-                .map(|(o, r)| if class_allows(o, d.class_name, config) { iou(d.cells, &r.cells) } else { 0.0 })
+                .map(|(o, r)| {
+                    let allowed = class_allows(o, d.class_name, config)
+                        || d.alternatives.iter().any(|(name, _)| class_allows(o, name, config));
+                    if allowed { iou(d.cells, &r.cells) } else { 0.0 }
+                })
                 .collect()
         })
         .collect();

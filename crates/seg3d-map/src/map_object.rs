@@ -63,6 +63,9 @@ pub struct ViewEvidence<'a> {
     pub lifted: &'a LiftedInstance,
     /// The camera's pose.
     pub camera_to_world: &'a RigidTransform,
+    /// Other classes the detector gave the same mask (lower-scored detections it overlaps),
+    /// with their scores: class evidence too.
+    pub alternatives: &'a [(String, f32)],
 }
 
 impl MapObject {
@@ -157,9 +160,9 @@ impl MapObject {
             centre += w;
             self.grid.add(&w, colors.map(|c| c[i]), view.frame as u32);
         }
-        match self.class_scores.iter_mut().find(|c| c.0 == l.class_name) {
-            Some(c) => c.1 += l.score as f64,
-            None => self.class_scores.push((l.class_name.clone(), l.score as f64)),
+        self.add_class(&l.class_name, l.score as f64);
+        for (name, score) in view.alternatives {
+            self.add_class(name, *score as f64);
         }
         if let Some(size) = &l.size {
             self.plane.add(&size.support_plane, t);
@@ -180,6 +183,13 @@ impl MapObject {
             && let Some(s) = self.size(config)
         {
             self.size_history.push(s);
+        }
+    }
+
+    fn add_class(&mut self, name: &str, score: f64) {
+        match self.class_scores.iter_mut().find(|c| c.0 == name) {
+            Some(c) => c.1 += score,
+            None => self.class_scores.push((name.to_string(), score)),
         }
     }
 

@@ -1,5 +1,6 @@
 //! Duplicates: two objects of the same class whose occupied voxels overlap are one object seen
-//! twice (a detection that missed its match); the younger is merged into the older.
+//! twice (a detection that missed its match), as are two of any classes that each overlap the
+//! other twice as much; the younger is merged into the older.
 
 use std::collections::HashSet as StdHashSet;
 use std::hash::BuildHasherDefault;
@@ -47,12 +48,17 @@ pub fn merge_duplicates(objects: &mut Vec<MapObject>, config: &MapConfig, touche
             for j in 0..objects.len() {
                 let same = class_allows(&objects[i], objects[j].class_name(), config)
                     || class_allows(&objects[j], objects[i].class_name(), config);
-                if i == j || !same || !touching(objects[i].grid.bounds(), objects[j].grid.bounds()) {
+                if i == j || !touching(objects[i].grid.bounds(), objects[j].grid.bounds()) {
                     continue;
                 }
                 let (a, b) = (occupied_keys(&objects[i], config), occupied_keys(&objects[j], config));
                 let (small, large) = if a.len() <= b.len() { (&a, &b) } else { (&b, &a) };
-                if overlap(small, large) >= config.merge_overlap {
+                // Two objects cannot fill the same space: each holding twice the overlap of the
+                // other merges whatever the classes say (a detector that calls one object two
+                // names in turn); one inside the other's bleed does not.
+                let share = overlap(small, large);
+                let mutual = share.min(overlap(large, small));
+                if (same && share >= config.merge_overlap) || mutual >= (2.0 * config.merge_overlap).min(0.9) {
                     let (old, young) = if objects[i].id < objects[j].id { (i, j) } else { (j, i) };
                     let y = objects.remove(young);
                     let into = if young < old { old - 1 } else { old };

@@ -19,6 +19,27 @@ use crate::voxel_grid::{KeyMap, VoxelGrid, VoxelKey};
 /// voxels are far larger than a pixel's footprint).
 const BACKGROUND_STRIDE: u32 = 4;
 
+/// Per detection, the classes and scores of the left-out detections whose mask it overlaps
+/// most (by at least `max_overlap`): the detector's other guesses for the same object.
+fn alternatives_of(
+    instances: &[Instance],
+    cells: &[Vec<u32>],
+    ignored: &[usize],
+    max_overlap: f64,
+) -> Vec<Vec<(String, f32)>> {
+    let mut out = vec![Vec::new(); instances.len()];
+    for &d in ignored {
+        let best = (0..instances.len())
+            .filter(|k| !ignored.contains(k))
+            .map(|k| (k, iou(&cells[k], &cells[d])))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((k, _)) = best.filter(|b| b.1 >= max_overlap) {
+            out[k].push((instances[d].class_name.clone(), instances[d].score));
+        }
+    }
+    out
+}
+
 /// The rendering for association projects one point per block of this many voxels a side
 /// (their mean): cells are several pixels wide, so finer points only cost time.
 const RENDER_COARSENING: i32 = 4;
@@ -157,8 +178,15 @@ impl ObjectMap {
         let det_cells: Vec<Vec<u32>> = f.instances.iter().map(|i| cells.of_mask(&i.mask)).collect();
         let ignored = self.left_out(f.instances, &det_cells);
         let kept: Vec<usize> = (0..f.instances.len()).filter(|d| !ignored.contains(d)).collect();
-        let cands: Vec<Candidate<'_>> =
-            kept.iter().map(|&d| Candidate { class_name: &f.instances[d].class_name, cells: &det_cells[d] }).collect();
+        let alternatives = alternatives_of(f.instances, &det_cells, &ignored, self.config.max_mask_overlap);
+        let cands: Vec<Candidate<'_>> = kept
+            .iter()
+            .map(|&d| Candidate {
+                class_name: &f.instances[d].class_name,
+                alternatives: &alternatives[d],
+                cells: &det_cells[d],
+            })
+            .collect();
         let mut matches = vec![None; f.instances.len()];
         for (&d, m) in kept.iter().zip(associate(&cands, &self.objects, &renders, &self.config)) {
             matches[d] = m;
@@ -172,7 +200,8 @@ impl ObjectMap {
                 continue;
             }
             let seen = m.map(|(o, _)| occupied[o].as_slice()).unwrap_or(&[]);
-            let (id, iou) = self.fuse_detection(f, d, *m, (&view, seen), &mut out.created, &mut matched);
+            let (id, iou) =
+                self.fuse_detection(f, (d, &alternatives[d]), *m, (&view, seen), &mut out.created, &mut matched);
             out.object_ids.push(id);
             out.ious.push(iou);
         }
@@ -202,7 +231,7 @@ impl ObjectMap {
     fn fuse_detection(
         &mut self,
         f: &MapFrame<'_>,
-        d: usize,
+        (d, alternatives): (usize, &[(String, f32)]),
         m: Option<(usize, f64)>,
         (view, occupied): (&View<'_>, &[(VoxelKey, Vector3<f64>)]),
         created: &mut Vec<u64>,
@@ -212,7 +241,7 @@ impl ObjectMap {
         if lifted.cloud.is_empty() {
             return (None, None);
         }
-        let evidence = ViewEvidence { frame: f.index, lifted, camera_to_world: f.camera_to_world };
+        let evidence = ViewEvidence { frame: f.index, lifted, camera_to_world: f.camera_to_world, alternatives };
         match m {
             Some((o, iou)) => {
                 matched[o] = true;
