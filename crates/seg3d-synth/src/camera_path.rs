@@ -16,6 +16,9 @@ use crate::exact::sin_cos_deg;
 use crate::rng::Rng;
 use crate::scene::{CameraPose, Scene, SceneConfig};
 
+/// The sweep of a hand-held arc, degrees (drawn uniformly).
+pub const HANDHELD_SWEEP_DEG: [f64; 2] = [150.0, 220.0];
+
 /// Which path to draw.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -158,6 +161,18 @@ impl CameraPath {
     /// frame is the scene's view; the hand-held arc passes through the scene's azimuth and
     /// keeps distance and elevation within `config`'s ranges.
     pub fn draw(kind: PathKind, scene: &Scene, config: &SceneConfig, rng: &mut Rng) -> CameraPath {
+        CameraPath::draw_sweep(kind, scene, config, HANDHELD_SWEEP_DEG, rng)
+    }
+
+    /// [`CameraPath::draw`] with the hand-held arc's sweep drawn from `sweep_deg` (degrees,
+    /// inclusive range) instead of [`HANDHELD_SWEEP_DEG`] (occluded sequences sweep less).
+    pub fn draw_sweep(
+        kind: PathKind,
+        scene: &Scene,
+        config: &SceneConfig,
+        sweep_deg: [f64; 2],
+        rng: &mut Rng,
+    ) -> CameraPath {
         let target_world_m: [f64; 3] = scene.target.into();
         match kind {
             PathKind::Orbit => CameraPath::Orbit {
@@ -167,7 +182,7 @@ impl CameraPath {
                 start_azimuth_deg: scene.azimuth_deg,
             },
             PathKind::Handheld => {
-                let sweep_deg = rng.range(150.0, 220.0);
+                let sweep_deg = rng.range(sweep_deg[0], sweep_deg[1]);
                 let start_azimuth_deg = scene.azimuth_deg - sweep_deg * rng.unit();
                 let [d0, d1] = config.distance_m;
                 let [e0, e1] = config.elevation_deg;
@@ -186,6 +201,14 @@ impl CameraPath {
                     wobble_m,
                 }
             }
+        }
+    }
+
+    /// The azimuth of the middle of the path, degrees (an orbit's first frame).
+    pub fn middle_azimuth_deg(&self) -> f64 {
+        match self {
+            CameraPath::Orbit { start_azimuth_deg, .. } => *start_azimuth_deg,
+            CameraPath::Handheld { start_azimuth_deg, sweep_deg, .. } => start_azimuth_deg + sweep_deg / 2.0,
         }
     }
 

@@ -228,7 +228,7 @@ impl ObjectClass {
 }
 
 /// A cuboid `w` (x) by `d` (y) by `h` (z) on its base.
-fn cuboid(w: f64, d: f64, h: f64) -> (Dimensions, Vec<Primitive>) {
+pub(crate) fn cuboid(w: f64, d: f64, h: f64) -> (Dimensions, Vec<Primitive>) {
     (
         Dimensions { width: w, height: h, depth: d },
         vec![Primitive::Cuboid { min: [-w / 2.0, -d / 2.0, 0.0], max: [w / 2.0, d / 2.0, h] }],

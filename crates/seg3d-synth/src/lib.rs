@@ -55,6 +55,7 @@ pub mod exact;
 pub mod ground_truth;
 mod layout;
 pub mod noise;
+pub mod occluder;
 pub mod pose_error;
 pub mod render;
 pub mod rng;

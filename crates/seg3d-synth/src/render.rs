@@ -146,6 +146,26 @@ pub fn visibility(scene: &Scene) -> Vec<usize> {
     counts
 }
 
+/// What the image shows of each object (labels only, no shading): the very
+/// [`Render::stats`] that [`render`] gives, at a fraction of its cost.
+pub fn object_stats(scene: &Scene) -> Vec<ObjectStats> {
+    let mut stats = vec![ObjectStats::default(); scene.objects.len()];
+    for v in 0..scene.camera.height {
+        for u in 0..scene.camera.width {
+            let hit = nearest(scene, scene.pose.position, pixel_ray(scene, u, v), |k| stats[k].unoccluded_px += 1);
+            if let Some((_, _, Surface::Object(k))) = hit {
+                let s = &mut stats[k];
+                s.visible_px += 1;
+                s.bbox = Some(match s.bbox {
+                    None => [u, v, u + 1, v + 1],
+                    Some(b) => [b[0].min(u), b[1].min(v), b[2].max(u + 1), b[3].max(v + 1)],
+                });
+            }
+        }
+    }
+    stats
+}
+
 /// Renders the scene noise-free.
 pub fn render(scene: &Scene) -> Render {
     let (w, h) = (scene.camera.width, scene.camera.height);

@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::camera_path::{CameraPath, PathKind, PathPose};
 use crate::error::{Result, SynthError};
 use crate::noise::{self, NoiseConfig};
+use crate::occluder::{self, Occlusion};
 use crate::pose_error::{CameraToWorld, PoseError, PoseErrorConfig};
 use crate::render::{Render, render};
 use crate::rng::{Rng, splitmix64};
@@ -40,6 +41,15 @@ pub struct SequenceConfig {
     pub frames: u32,
     /// Error on the written poses; `None` writes the true poses.
     pub pose_error: Option<PoseErrorConfig>,
+    /// Stand one object (the target) behind two occluders that hide at least 30 % of it in
+    /// every frame that shows it, the frames together showing all of it ([`crate::occluder`]);
+    /// hand-held paths only, their arc narrowed to 60-80°. Left out of the JSON when off.
+    #[serde(skip_serializing_if = "is_false")]
+    pub occluder: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 impl Default for SequenceConfig {
@@ -50,6 +60,7 @@ impl Default for SequenceConfig {
             path: PathKind::Orbit,
             frames: 60,
             pose_error: None,
+            occluder: false,
         }
     }
 }
@@ -71,6 +82,22 @@ impl SequenceConfig {
         if let Some(e) = &self.pose_error {
             e.validate()?;
         }
+        if self.occluder {
+            if self.path != PathKind::Handheld {
+                return Err(SynthError::InvalidField {
+                    field: "occluder",
+                    value: "true".into(),
+                    requirement: "go with the handheld path (no occluder hides an object from every side of an orbit)",
+                });
+            }
+            if !occluder::classes_allow(&self.scene.classes) {
+                return Err(SynthError::InvalidField {
+                    field: "occluder",
+                    value: "true".into(),
+                    requirement: "have a cup, bottle or box (the target) and a book or box (the occluders) among the classes",
+                });
+            }
+        }
         Ok(())
     }
 }
@@ -81,6 +108,7 @@ enum Purpose {
     Path = 1,
     PoseError = 2,
     Noise = 3,
+    Occluder = 4,
 }
 
 /// The generator stream of `purpose` for sequence `index` (apart from the scenes' small ones).
@@ -107,6 +135,8 @@ pub struct Sequence {
     pub poses: Vec<PathPose>,
     /// The pose of each frame as written to `poses.txt` (the true one without pose error).
     pub written: Vec<CameraToWorld>,
+    /// With [`SequenceConfig::occluder`]: which objects are the target and its occluders.
+    pub occlusion: Option<Occlusion>,
 }
 
 /// One rendered frame.
@@ -144,9 +174,19 @@ impl Sequence {
     pub fn generate(config: &SequenceConfig, seed: u64, index: u64) -> Result<Sequence> {
         config.validate()?;
         let mut scene = Scene::generate(&config.scene, seed, index)?;
-        let path =
-            CameraPath::draw(config.path, &scene, &config.scene, &mut Rng::new(seed, stream(Purpose::Path, index)));
+        let mut path_rng = Rng::new(seed, stream(Purpose::Path, index));
+        let path = if config.occluder {
+            CameraPath::draw_sweep(config.path, &scene, &config.scene, occluder::OCCLUDED_SWEEP_DEG, &mut path_rng)
+        } else {
+            CameraPath::draw(config.path, &scene, &config.scene, &mut path_rng)
+        };
         let poses: Vec<PathPose> = (0..config.frames).map(|k| path.at(k, config.frames)).collect();
+        let occlusion = if config.occluder {
+            let mut rng = Rng::new(seed, stream(Purpose::Occluder, index));
+            Some(occluder::place(&mut scene, &config.scene, &path, &poses, &mut rng)?)
+        } else {
+            None
+        };
         fit_room(&mut scene, poses.iter().map(|p| p.pose.position));
         let written = match &config.pose_error {
             None => poses.iter().map(camera_to_world).collect(),
@@ -155,7 +195,7 @@ impl Sequence {
                 poses.iter().enumerate().map(|(k, p)| error.perturb(k as u32, &camera_to_world(p))).collect()
             }
         };
-        Ok(Sequence { config: config.clone(), seed, index, scene, path, poses, written })
+        Ok(Sequence { config: config.clone(), seed, index, scene, path, poses, written, occlusion })
     }
 
     /// The number of frames.

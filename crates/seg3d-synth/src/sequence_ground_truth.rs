@@ -151,6 +151,13 @@ pub struct SequenceGroundTruth {
     pub class_names: Vec<String>,
     /// The objects, in id order, world frame.
     pub objects: Vec<WorldObjectGt>,
+    /// In an occluded sequence, the id of the object hidden by at least 30 % in every frame
+    /// that shows it (absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub occluded_target: Option<u16>,
+    /// In an occluded sequence, the ids of the two objects that hide it (absent otherwise).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub occluders: Vec<u16>,
     /// The frames, in order.
     pub frames: Vec<FrameGt>,
 }
@@ -226,6 +233,8 @@ impl SequenceGroundTruth {
             light_world_m: s.light.position.into(),
             class_names: s.objects.iter().map(|o| o.class.name().to_string()).collect(),
             objects,
+            occluded_target: seq.occlusion.map(|o| o.target),
+            occluders: seq.occlusion.map_or_else(Vec::new, |o| o.occluders.to_vec()),
             frames,
         }
     }
