@@ -24,6 +24,7 @@ pub fn flag(field: OptionField) -> &'static str {
         OptionField::MaxSize => "--max-size",
         OptionField::MaxTimeDifferenceS => "--max-time-difference-s",
         OptionField::MinSize => "--min-size",
+        OptionField::Occluded => "--occluded",
         OptionField::Out => "--out",
         OptionField::Poses => "--poses",
         OptionField::PoseDrift => "--pose-drift",

@@ -77,6 +77,12 @@ pub struct SynthArgs {
     /// direction and axis per sequence).
     #[arg(long, num_args = 2, value_names = ["M", "DEG"], allow_negative_numbers = true)]
     pose_drift: Option<Vec<f64>>,
+    /// With --sequence handheld: stand one object behind two upright occluders (books or
+    /// boxes) that hide at least 30 % of it in every frame that shows it, while the frames
+    /// together show all of it; the arc narrows to 60-80 degrees and ground_truth.json names
+    /// the object (occluded_target) and its occluders.
+    #[arg(long)]
+    occluded: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -143,6 +149,7 @@ pub fn synth(a: SynthArgs) -> Result<()> {
         frames: a.frames,
         pose_noise: a.pose_noise.map(|v| (v[0], v[1])),
         pose_drift: a.pose_drift.map(|v| (v[0], v[1])),
+        occluded: a.occluded,
     };
     seg3d::synth::run(&opts).map(|_| ())
 }

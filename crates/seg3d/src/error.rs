@@ -39,6 +39,8 @@ pub enum OptionField {
     MaxTimeDifferenceS,
     /// [`ModelOptions::min_size`](crate::ModelOptions::min_size).
     MinSize,
+    /// A synthetic sequence with one object behind occluders in every frame.
+    Occluded,
     /// The output folder.
     Out,
     /// A camera trajectory file.
@@ -73,6 +75,7 @@ impl OptionField {
             OptionField::MaxSize => "max_size",
             OptionField::MaxTimeDifferenceS => "max_time_difference_s",
             OptionField::MinSize => "min_size",
+            OptionField::Occluded => "occluded",
             OptionField::Out => "out",
             OptionField::Poses => "poses",
             OptionField::PoseDrift => "pose_drift",

@@ -65,6 +65,9 @@ pub struct SynthOptions {
     pub pose_noise: Option<(f64, f64)>,
     /// Drift of the written poses per frame (metres, degrees); sequences only.
     pub pose_drift: Option<(f64, f64)>,
+    /// One object hidden by at least 30 % behind two occluders in every frame that shows it
+    /// ([`SequenceConfig::occluder`]); hand-held sequences only.
+    pub occluded: bool,
 }
 
 /// Frames per sequence when not given.
@@ -84,6 +87,7 @@ pub fn sequence_dir_name(index: u64) -> String {
 fn sequence_field(field: &str) -> Option<OptionField> {
     match field {
         "frames" => Some(OptionField::Frames),
+        "occluder" => Some(OptionField::Occluded),
         "pose_error.noise_m" | "pose_error.noise_deg" => Some(OptionField::PoseNoise),
         "pose_error.drift_m_per_frame" | "pose_error.drift_deg_per_frame" => Some(OptionField::PoseDrift),
         _ => None,
@@ -134,6 +138,7 @@ impl SynthOptions {
                 (self.frames.is_some(), OptionField::Frames),
                 (self.pose_noise.is_some(), OptionField::PoseNoise),
                 (self.pose_drift.is_some(), OptionField::PoseDrift),
+                (self.occluded, OptionField::Occluded),
             ];
             return match given.iter().find(|(set, _)| *set) {
                 Some((_, f)) => Err(Error::InvalidOption(message![
@@ -156,6 +161,7 @@ impl SynthOptions {
             path,
             frames: self.frames.unwrap_or(DEFAULT_FRAMES),
             pose_error,
+            occluder: self.occluded,
         };
         config.validate().map_err(|e| match &e {
             SynthError::InvalidField { field, value, requirement } => match sequence_field(field) {
@@ -191,6 +197,8 @@ struct SequenceRecord {
     path: PathKind,
     frames: u32,
     pose_error: Option<PoseErrorConfig>,
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    occluder: bool,
 }
 
 /// Refuses an existing output folder without `force` and creates it.
@@ -284,6 +292,7 @@ pub fn run(opts: &SynthOptions) -> Result<Vec<PathBuf>> {
             path: s.path,
             frames: s.frames,
             pose_error: s.pose_error,
+            occluder: s.occluder,
         }),
     };
     crate::outputs::write_json_replacing(&opts.out.join("synth.json"), &record, opts.force)?;
