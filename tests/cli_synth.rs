@@ -262,5 +262,32 @@ fn synth_sequence_options_are_refused_by_flag() {
     );
     fails_with(&["synth", "--out", o, "--frames", "10"], 2, "--frames applies to sequences only; add --sequence");
     fails_with(&["synth", "--out", o, "--pose-drift", "0.01", "1"], 2, "--pose-drift applies to sequences only");
+    fails_with(&["synth", "--out", o, "--occluded"], 2, "--occluded applies to sequences only; add --sequence");
+    bad(&["--occluded"], "--occluded (`occluder`) = true must go with the handheld path");
     assert!(!Path::new(o).exists(), "a refused command writes nothing");
+}
+
+#[test]
+fn synth_occluded_sequence_names_a_target_hidden_in_every_frame() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("occ");
+    let o = synth_sequence(&out, "handheld", "6", &["--occluded"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let gt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sequence_0000/ground_truth.json")).unwrap()).unwrap();
+    let target = gt["occluded_target"].as_u64().expect("occluded_target recorded");
+    assert_eq!(gt["occluders"].as_array().unwrap().len(), 2);
+    let mut shown = 0;
+    for f in gt["frames"].as_array().unwrap() {
+        for ob in f["objects"].as_array().unwrap() {
+            if ob["id"].as_u64() == Some(target) {
+                shown += 1;
+                assert!(ob["occlusion"].as_f64().unwrap() >= 0.3, "frame {}: {ob}", f["index"]);
+            }
+        }
+    }
+    assert!(shown >= 2, "the target shows in {shown} frames");
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("synth.json")).unwrap()).unwrap();
+    assert_eq!(record["sequence"]["occluder"], serde_json::Value::Bool(true));
 }
