@@ -10,7 +10,10 @@ prints one table per condition:
 - `predicted`: the shipped paper-setting model's masks, exact poses;
 - `pose-noise`: predicted masks, poses with 1 cm and 1 degree of noise (`--pose-noise 0.01 1`);
 - `pose-drift`: predicted masks, poses drifting 1 mm and 0.1 degree a frame (`--pose-drift
-  0.001 0.1`: 6 cm and 6 degrees off by frame 60), what the map does when the poses are wrong.
+  0.001 0.1`: 6 cm and 6 degrees off by frame 60), what the map does when the poses are wrong;
+- `occluded`: predicted masks, hand-held paths with `--occluded` (one object behind two
+  upright books, at least 30 % hidden in every frame that shows it; the arc narrowed to 60-80
+  degrees so that this holds).
 
 Figures: objects seen unoccluded in 5+ frames found exactly once (share), fragmented, merged,
 missed, false objects, id switches; fused |width| and |height| error pooled (median, p90) over
@@ -41,16 +44,22 @@ def pct(values, q):
     return v[lo] + (v[hi] - v[lo]) * (k - lo)
 
 
-POSE_ERRORS = {"pose-noise": ["--pose-noise", "0.01", "1"], "pose-drift": ["--pose-drift", "0.001", "0.1"]}
+EXTRA = {
+    "pose-noise": ["--pose-noise", "0.01", "1"],
+    "pose-drift": ["--pose-drift", "0.001", "0.1"],
+    "occluded": ["--occluded"],
+}
 
 
 def synth(seg3d, work, count, frames, cond):
-    error = POSE_ERRORS.get(cond, [])
+    error = EXTRA.get(cond, [])
     out = work / ("sequences_" + cond if error else "sequences")
     if out.exists():
         return sorted(out.glob("sequence_*"))
-    half = count // 2
+    half = 0 if cond == "occluded" else count // 2
     for path, first, n in (("orbit", 0, half), ("handheld", half, count - half)):
+        if n == 0:
+            continue
         cmd = [seg3d, "synth", "--sequence", path, "--frames", str(frames), "--preset", "paper", "--noise",
                "--seed", str(SEED), "--first", str(first), "--count", str(n), "--out", str(out), "--force"]
         cmd += error
@@ -77,7 +86,7 @@ def report(name, runs):
     found = [t for t in truths if t["fused_whd_mm"] is not None]
     err = lambda t, i: abs(t["fused_whd_mm"][i] - t["true_whd_mm"][i])
     pooled = [err(t, i) for t in found for i in (0, 1)]
-    occl = [err(t, i) for t in found if t["visible_views"] >= 5 and t["min_occlusion"] >= 0.3 for i in (0, 1)]
+    occl = [err(t, i) for t in found if t["visible_views"] >= 2 and t["min_occlusion"] >= 0.3 for i in (0, 1)]
     within = [err(t, i) <= t["uncertainty_mm"][i] for t in found for i in (0, 1)]
     ratios = [o["median_timings_ms"]["map_ms"] / o["median_timings_ms"]["detect_ms"]
               for o, _ in runs if o["median_timings_ms"]["detect_ms"] > 0]
@@ -111,7 +120,7 @@ def main():
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--work", type=Path, default=Path("/tmp/seg3d-map-figures"))
     ap.add_argument("--seg3d", default=str(ROOT / "target" / "debug" / "seg3d"))
-    ap.add_argument("--conditions", default="gt,predicted,pose-noise,pose-drift")
+    ap.add_argument("--conditions", default="gt,predicted,pose-noise,pose-drift,occluded")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     for cond in a.conditions.split(","):

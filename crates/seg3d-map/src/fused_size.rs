@@ -124,7 +124,7 @@ pub fn measure(input: &SizeInput<'_>) -> Option<FusedSize> {
     let up = input.plane.normal;
     let heights: Vec<f64> = input.points.iter().map(|p| up.dot(p) + input.plane.offset_m).collect();
     let height = top(&heights);
-    if !(height > FOOTPRINT_MIN_HEIGHT_M) {
+    if height.is_nan() || height <= FOOTPRINT_MIN_HEIGHT_M {
         return None;
     }
     let (e1, e2) = plane_axes(&up);

@@ -176,7 +176,7 @@ impl MapObject {
         }
         self.views += 1;
         self.last_frame = view.frame;
-        if self.views % PRUNE_EVERY == 0 {
+        if self.views.is_multiple_of(PRUNE_EVERY) {
             self.prune_voxels(config, view.frame);
         }
         if SIZE_MILESTONES.contains(&self.views)

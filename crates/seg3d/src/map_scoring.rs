@@ -235,8 +235,8 @@ impl MapScore {
         t.unoccluded_views >= MIN_UNOCCLUDED_VIEWS
     }
 
-    /// Whether a true object is hidden at least 30 % in every view it is in (and in 5 views).
+    /// Whether a true object is hidden at least 30 % in every view it is in (and in 2 views).
     pub fn occluded_everywhere(t: &TruthOutcome) -> bool {
-        t.visible_views >= MIN_UNOCCLUDED_VIEWS && t.min_occlusion >= OCCLUDED
+        t.visible_views >= 2 && t.min_occlusion >= OCCLUDED
     }
 }
