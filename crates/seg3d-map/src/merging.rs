@@ -41,6 +41,8 @@ pub fn merge_duplicates(objects: &mut Vec<MapObject>, config: &MapConfig, touche
     let mut merged = Vec::new();
     let mut touched = touched.to_vec();
     'again: loop {
+        // Each object's keys, built once per pass and only for objects a check needs.
+        let mut keys: Vec<Option<KeySet>> = vec![None; objects.len()];
         for i in 0..objects.len() {
             if !touched.contains(&objects[i].id) {
                 continue;
@@ -51,8 +53,13 @@ pub fn merge_duplicates(objects: &mut Vec<MapObject>, config: &MapConfig, touche
                 if i == j || !touching(objects[i].grid.bounds(), objects[j].grid.bounds()) {
                     continue;
                 }
-                let (a, b) = (occupied_keys(&objects[i], config), occupied_keys(&objects[j], config));
-                let (small, large) = if a.len() <= b.len() { (&a, &b) } else { (&b, &a) };
+                for k in [i, j] {
+                    if keys[k].is_none() {
+                        keys[k] = Some(occupied_keys(&objects[k], config));
+                    }
+                }
+                let (a, b) = (keys[i].as_ref().expect("built above"), keys[j].as_ref().expect("built above"));
+                let (small, large) = if a.len() <= b.len() { (a, b) } else { (b, a) };
                 // Two objects cannot fill the same space: each holding twice the overlap of the
                 // other merges whatever the classes say (a detector that calls one object two
                 // names in turn); one inside the other's bleed does not.

@@ -175,7 +175,7 @@ impl ObjectMap {
             self.objects.iter().map(|o| o.occupied(&self.config)).collect();
         let coarse: Vec<Vec<Vector3<f64>>> = occupied.iter().map(|v| coarse_means(v, RENDER_COARSENING)).collect();
         let renders = render(&coarse, self.config.voxel_m * RENDER_COARSENING as f64, &view, &cells);
-        let det_cells: Vec<Vec<u32>> = f.instances.iter().map(|i| cells.of_mask(&i.mask)).collect();
+        let det_cells: Vec<Vec<u32>> = f.instances.iter().map(|i| cells.of_mask(&i.mask, i.bbox)).collect();
         let ignored = self.left_out(f.instances, &det_cells);
         let kept: Vec<usize> = (0..f.instances.len()).filter(|d| !ignored.contains(d)).collect();
         let alternatives = alternatives_of(f.instances, &det_cells, &ignored, self.config.max_mask_overlap);

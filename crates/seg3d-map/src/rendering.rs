@@ -33,16 +33,25 @@ impl Cells {
         self.len() == 0
     }
 
-    /// The cells a mask covers: those at least half of whose pixels are in it, sorted.
-    pub fn of_mask(&self, mask: &Mask) -> Vec<u32> {
+    /// The cells a mask covers: those at least half of whose pixels are in it, sorted. With the
+    /// detector's `bbox` (pixel edges), only the pixels inside it are read (a box that does not
+    /// hold all of the mask gives only the cells inside it).
+    pub fn of_mask(&self, mask: &Mask, bbox: Option<[f32; 4]>) -> Vec<u32> {
         let mut counts = vec![0u32; self.len()];
         let (w, h) = (mask.width(), mask.height());
+        let clamp = |x: f32, n: u32| (x.max(0.0) as u32).min(n);
+        let [u0, v0, u1, v1] = match bbox {
+            Some([x0, y0, x1, y1]) if x0.is_finite() && y0.is_finite() && x1.is_finite() && y1.is_finite() => {
+                [clamp(x0.floor(), w), clamp(y0.floor(), h), clamp(x1.ceil(), w), clamp(y1.ceil(), h)]
+            }
+            _ => [0, 0, w, h],
+        };
         let data = mask.as_slice();
-        for v in 0..h {
-            let row = &data[(v * w) as usize..((v + 1) * w) as usize];
+        for v in v0..v1 {
+            let row = &data[(v * w + u0) as usize..(v * w + u1) as usize];
             let base = ((v / self.cell_px) * self.cols) as usize;
             for (u, _) in row.iter().enumerate().filter(|(_, m)| **m) {
-                counts[base + u / self.cell_px as usize] += 1;
+                counts[base + (u + u0 as usize) / self.cell_px as usize] += 1;
             }
         }
         let full = |c: usize| {
@@ -210,7 +219,10 @@ mod tests {
         let cells = Cells::new(8, 8, 4);
         let mask = Mask::from_fn(8, 8, |u, v| u < 6 && v < 4);
         // Cell 0 (16/16 px) and cell 1 (8/16 px) are in; the lower ones are empty.
-        assert_eq!(cells.of_mask(&mask), vec![0, 1]);
+        assert_eq!(cells.of_mask(&mask, None), vec![0, 1]);
+        // The detector's box bounds what is read.
+        assert_eq!(cells.of_mask(&mask, Some([0.0, 0.0, 6.0, 4.0])), vec![0, 1]);
+        assert_eq!(cells.of_mask(&mask, Some([4.0, 0.0, 8.0, 8.0])), vec![1]);
         assert_eq!(iou(&[0, 1, 2], &[1, 2, 3]), 0.5);
         assert_eq!(iou(&[], &[]), 0.0);
     }
