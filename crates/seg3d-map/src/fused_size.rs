@@ -250,22 +250,19 @@ mod tests {
         pts
     }
 
+    /// A box-like object's input on the plane z = 0 with 2 mm voxels.
+    fn input<'a>(points: &'a [Vector3<f64>], spread: &'a ViewSpread, views: u32) -> SizeInput<'a> {
+        let plane = WorldPlane { normal: Vector3::z(), offset_m: 0.0 };
+        SizeInput { points, plane, shape: ShapeHint::BoxLike, voxel_m: 0.002, views, spread, lower_bound: false }
+    }
+
     #[test]
     fn a_box_reads_as_its_length_height_and_width_and_table_points_are_not_its_footprint() {
         let mut pts = box_surface(0.20, 0.15, 0.03, 0.002);
         // A mask that bled onto the table: points on the plane beside the box.
         pts.extend((0..50).map(|i| Vector3::new(0.2, -0.1 + i as f64 * 0.004, 0.001)));
-        let plane = WorldPlane { normal: Vector3::z(), offset_m: 0.0 };
         let spread = ViewSpread::default();
-        let input = SizeInput {
-            points: &pts,
-            plane,
-            shape: ShapeHint::BoxLike,
-            voxel_m: 0.002,
-            views: 4,
-            spread: &spread,
-            lower_bound: false,
-        };
+        let input = input(&pts, &spread, 4);
         let s = measure(&input).unwrap();
         for (got, want) in s.whd_mm.iter().zip([200.0, 30.0, 150.0]) {
             assert!((got - want).abs() < 1e-6, "{:?}", s.whd_mm);
@@ -283,19 +280,7 @@ mod tests {
             spread.add([*w, 50.0 + i as f64 * 0.0, 20.0], [4.0; 3]);
         }
         let pts = box_surface(0.1, 0.02, 0.05, 0.002);
-        let plane = WorldPlane { normal: Vector3::z(), offset_m: 0.0 };
-        let at = |views| {
-            let input = SizeInput {
-                points: &pts,
-                plane,
-                shape: ShapeHint::BoxLike,
-                voxel_m: 0.002,
-                views,
-                spread: &spread,
-                lower_bound: false,
-            };
-            measure(&input).unwrap().uncertainty_mm[0]
-        };
+        let at = |views| measure(&input(&pts, &spread, views)).unwrap().uncertainty_mm[0];
         let s = (10.0f64 / 4.0).sqrt(); // sample sd of the five widths
         let q = 2.0 * RESOLUTION_VOXELS;
         assert!((at(5) - Z90 * (s * s / 5.0 + q * q).sqrt()).abs() < 1e-9);
@@ -306,17 +291,7 @@ mod tests {
     #[test]
     fn nothing_above_the_plane_has_no_size() {
         let pts = vec![Vector3::new(0.0, 0.0, 0.001); 10];
-        let plane = WorldPlane { normal: Vector3::z(), offset_m: 0.0 };
         let spread = ViewSpread::default();
-        let input = SizeInput {
-            points: &pts,
-            plane,
-            shape: ShapeHint::BoxLike,
-            voxel_m: 0.002,
-            views: 1,
-            spread: &spread,
-            lower_bound: true,
-        };
-        assert!(measure(&input).is_none());
+        assert!(measure(&input(&pts, &spread, 1)).is_none());
     }
 }
