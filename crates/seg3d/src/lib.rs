@@ -14,6 +14,7 @@ pub mod error;
 pub mod eval;
 pub mod font;
 pub mod inputs;
+pub mod map_options;
 pub mod map_outputs;
 pub mod map_scoring;
 pub mod mapping;

@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use crate::categories::Categories;
 use crate::error::{Error, Result};
-use crate::mapping::{MapOptions, MapTimings};
+use crate::map_options::{MapOptions, MapTimings};
 use crate::outputs::{self, CloudOptions, file_safe};
 
 /// `objects.json`'s format name.

@@ -10,16 +10,17 @@ use std::time::Instant;
 
 use seg3d_core::{Instance, Instances, Mask, RigidTransform};
 use seg3d_io::FrameReport;
-use seg3d_lift::{LiftConfig, Lifter};
-use seg3d_map::{FrameAssociation, MapConfig, MapFrame, ObjectMap};
+use seg3d_lift::Lifter;
+use seg3d_map::{FrameAssociation, MapFrame, ObjectMap};
 use serde::Serialize;
 
 use crate::categories::Categories;
 use crate::error::{Error, Result};
 use crate::inputs::{Frame, exists};
+use crate::map_options::{MapOptions, MapTimings};
 use crate::map_outputs;
 use crate::map_scoring::{MapScore, MapScorer};
-use crate::outputs::{self, CloudOptions};
+use crate::outputs;
 use crate::pipeline::{Pipeline, ms};
 
 /// Where a frame's detections come from.
@@ -34,34 +35,6 @@ pub enum MaskSource<'a> {
         /// Class names by label value (first = value 1).
         class_names: Vec<String>,
     },
-}
-
-/// What `seg3d map` writes and how.
-#[derive(Clone, Debug)]
-pub struct MapOptions {
-    /// Output folder.
-    pub out: PathBuf,
-    /// Replace a previous map's files there.
-    pub force: bool,
-    /// The map's options.
-    pub config: MapConfig,
-    /// Lifting options.
-    pub lift: LiftConfig,
-    /// How clouds are written.
-    pub cloud: CloudOptions,
-}
-
-/// Milliseconds per stage of one frame.
-#[derive(Clone, Copy, Debug, Default, Serialize)]
-pub struct MapTimings {
-    /// Detection (0 with label images).
-    pub detect_ms: f64,
-    /// Lifting.
-    pub lift_ms: f64,
-    /// Association and fusion: the map's own cost.
-    pub map_ms: f64,
-    /// Writing the frame's report.
-    pub write_ms: f64,
 }
 
 /// One line of `frames.jsonl`.
