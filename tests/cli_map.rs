@@ -228,3 +228,41 @@ fn bad_map_options_and_inputs_are_refused_by_flag() {
     std::fs::remove_file(seq.join("labels/000003.png")).unwrap();
     fails_with(&with(&base, &["--poses", &poses, "--force"]), 2, "000003.png");
 }
+
+#[test]
+fn a_tum_frame_is_placed_by_its_timestamp_in_a_groundtruth_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let data = repo("data/rgbd/tum_desk");
+    let seq = tmp.path().join("tum");
+    std::fs::create_dir_all(seq.join("rgb")).unwrap();
+    std::fs::create_dir_all(seq.join("depth")).unwrap();
+    std::fs::copy(data.join("color.png"), seq.join("rgb/1305031102.175304.png")).unwrap();
+    std::fs::copy(data.join("depth.png"), seq.join("depth/1305031102.160407.png")).unwrap();
+    let gt = tmp.path().join("groundtruth.txt");
+    let weights = repo("models/d2_paper_prn_r18n.safetensors");
+    let map = |line: &str, out: &Path| {
+        std::fs::write(&gt, format!("# timestamp tx ty tz qx qy qz qw\n{line}\n")).unwrap();
+        let args = [
+            "map",
+            "--sequence",
+            &s(&seq),
+            "--camera",
+            &s(&data.join("camera.json")),
+            "--poses",
+            &s(&gt),
+            "--weights",
+            &s(&weights),
+            "--out",
+            &s(out),
+        ];
+        seg3d(&args)
+    };
+    ok(&map("1305031102.1753 0 0 0 0 0 0 1", &tmp.path().join("a")));
+    let log = std::fs::read_to_string(tmp.path().join("a/frames.jsonl")).unwrap();
+    let line: serde_json::Value = serde_json::from_str(log.lines().next().unwrap()).unwrap();
+    assert!((line["timestamp"].as_f64().unwrap() - 1305031102.175304).abs() < 1e-6, "{line}");
+    // A pose a second away from the frame's time is no pose for it.
+    let o = map("1305031103.2 0 0 0 0 0 0 1", &tmp.path().join("b"));
+    assert_eq!(o.status.code(), Some(2), "{}", cli::text(&o));
+    assert!(cli::text(&o).contains("--max-time-difference-s"), "{}", cli::text(&o));
+}
