@@ -13,7 +13,8 @@ prints one table per condition:
   0.001 0.1`: 6 cm and 6 degrees off by frame 60), what the map does when the poses are wrong;
 - `occluded`: predicted masks, hand-held paths with `--occluded` (one object behind two
   upright books, at least 30 % hidden in every frame that shows it; the arc narrowed to 60-80
-  degrees so that this holds).
+  degrees so that this holds);
+- `occluded-gt`: the same sequences with their true masks (the model misses the hidden cup).
 
 Figures: objects seen unoccluded in 5+ frames found exactly once (share), fragmented, merged,
 missed, false objects, id switches; fused |width| and |height| error pooled (median, p90) over
@@ -52,6 +53,7 @@ EXTRA = {
 
 
 def synth(seg3d, work, count, frames, cond):
+    cond = cond.removesuffix("-gt")
     error = EXTRA.get(cond, [])
     out = work / ("sequences_" + cond if error else "sequences")
     if out.exists():
@@ -120,12 +122,12 @@ def main():
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--work", type=Path, default=Path("/tmp/seg3d-map-figures"))
     ap.add_argument("--seg3d", default=str(ROOT / "target" / "debug" / "seg3d"))
-    ap.add_argument("--conditions", default="gt,predicted,pose-noise,pose-drift,occluded")
+    ap.add_argument("--conditions", default="gt,predicted,pose-noise,pose-drift,occluded,occluded-gt")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     for cond in a.conditions.split(","):
         seqs = synth(a.seg3d, a.work, a.count, a.frames, cond)
-        masks = "gt" if cond == "gt" else "predicted"
+        masks = "gt" if cond in ("gt", "occluded-gt") else "predicted"
         runs = [map_one(a.seg3d, s, a.work / "maps" / cond / s.name, masks) for s in seqs]
         report(cond, runs)
         sys.stdout.flush()
