@@ -206,36 +206,55 @@ pub fn associations(file: &Path) -> Result<Vec<FramePaths>> {
 /// Instances from a label image: 0 is background, value `i > 0` is instance `i` (in increasing
 /// order of value). `class_names[k]` names the k-th instance (default `object`).
 pub fn masks_from_label_png(path: &Path, camera: &Camera, class_names: &[String]) -> Result<Instances> {
+    let labels = read_label_image(path, camera)?;
+    let instances = instances_of_labels(&labels, camera, |k, _| class_names.get(k).cloned(), false)?;
+    if instances.is_empty() {
+        return Err(Error::input(format!("label image {} has no instance (every pixel is 0)", path.display())));
+    }
+    Ok(instances)
+}
+
+/// A label image's values, row-major, the camera's size: 16-bit images keep their values;
+/// 8-bit ones are read as 8-bit (`to_luma16` would scale them by 257).
+pub fn read_label_image(path: &Path, camera: &Camera) -> Result<Vec<u16>> {
     exists(path, "label image")?;
     let img = image::open(path)
         .map_err(|e| Error::input(format!("label image {}: not a readable image ({e})", path.display())))?;
-    let (w, h) = (img.width(), img.height());
-    camera.check_size(&format!("label image {}", path.display()), w, h)?;
-    // 16-bit images keep their values; 8-bit ones are read as 8-bit (to_luma16 would scale
-    // them by 257).
-    let labels: Vec<u16> = match img.color() {
+    camera.check_size(&format!("label image {}", path.display()), img.width(), img.height())?;
+    Ok(match img.color() {
         image::ColorType::L16 | image::ColorType::La16 | image::ColorType::Rgb16 | image::ColorType::Rgba16 => {
             img.to_luma16().into_raw()
         }
         _ => img.to_luma8().into_raw().into_iter().map(u16::from).collect(),
-    };
+    })
+}
+
+/// One instance per value > 0 of `labels`, in increasing order of value, scores 1; the k-th
+/// (value `v`) is named `name(k, v)`, `object` where that gives none, and has `v` as its label
+/// when `value_as_label`.
+pub fn instances_of_labels(
+    labels: &[u16],
+    camera: &Camera,
+    name: impl Fn(usize, u16) -> Option<String>,
+    value_as_label: bool,
+) -> Result<Instances> {
     let mut values: Vec<u16> = labels.iter().copied().filter(|&v| v > 0).collect();
     values.sort_unstable();
     values.dedup();
-    if values.is_empty() {
-        return Err(Error::input(format!("label image {} has no instance (every pixel is 0)", path.display())));
-    }
+    let (w, h) = (camera.width, camera.height);
     let items = values
         .iter()
         .enumerate()
-        .map(|(k, &value)| Instance {
-            mask: Mask::new(w, h, labels.iter().map(|&v| v == value).collect()).expect("sizes agree"),
-            class_name: class_names.get(k).cloned().unwrap_or_else(|| "object".into()),
-            score: 1.0,
-            bbox: None,
-            label: None,
+        .map(|(k, &value)| {
+            Ok(Instance {
+                mask: Mask::new(w, h, labels.iter().map(|&v| v == value).collect())?,
+                class_name: name(k, value).unwrap_or_else(|| "object".into()),
+                score: 1.0,
+                bbox: None,
+                label: value_as_label.then_some(value as usize),
+            })
         })
-        .collect();
+        .collect::<Result<_>>()?;
     Ok(Instances::new(w, h, items)?)
 }
 

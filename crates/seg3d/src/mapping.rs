@@ -8,7 +8,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use seg3d_core::{Instance, Instances, Mask, RigidTransform};
+use seg3d_core::{Instances, RigidTransform};
 use seg3d_io::FrameReport;
 use seg3d_lift::Lifter;
 use seg3d_map::{FrameAssociation, MapFrame, ObjectMap};
@@ -16,7 +16,7 @@ use serde::Serialize;
 
 use crate::categories::Categories;
 use crate::error::{Error, Result};
-use crate::inputs::{Frame, exists};
+use crate::inputs::Frame;
 use crate::map_options::{MapOptions, MapTimings};
 use crate::map_outputs;
 use crate::map_scoring::{MapScore, MapScorer};
@@ -40,29 +40,16 @@ pub enum MaskSource<'a> {
 /// One line of `frames.jsonl`.
 #[derive(Debug, Serialize)]
 pub struct FrameLine<'a> {
-    /// Frame index.
-    pub frame: usize,
     /// Its name (the colour file's stem).
     pub name: &'a str,
     /// Its time, when known.
     pub timestamp: Option<f64>,
     /// Its detections with the object each went to.
     pub detections: Vec<outputs::DetectionRecord>,
-    /// Per detection: the object id (`null`: no points to fuse).
-    pub object_ids: &'a [Option<u64>],
-    /// Per detection: the IoU with the object's rendering (`null`: a new object).
-    pub ious: &'a [Option<f64>],
-    /// Detections left out (below the map's score threshold, or the same object as a
-    /// higher-scoring detection).
-    pub ignored: &'a [usize],
-    /// Objects started, expected but missed, removed and merged in this frame.
-    pub created: &'a [u64],
-    /// See `created`.
-    pub missed: &'a [u64],
-    /// See `created`.
-    pub removed: &'a [u64],
-    /// `(absorbed, into)`.
-    pub merged: &'a [(u64, u64)],
+    /// What the frame did to the map (frame index, object per detection, objects created,
+    /// missed, removed, merged), written as the line's own fields.
+    #[serde(flatten)]
+    pub association: &'a FrameAssociation,
     /// Stage timings.
     pub timings_ms: MapTimings,
 }
@@ -179,20 +166,8 @@ impl<'a> SequenceMapper<'a> {
         a: &FrameAssociation,
         timings_ms: MapTimings,
     ) -> Result<()> {
-        let line = FrameLine {
-            frame: a.frame,
-            name,
-            timestamp,
-            detections: outputs::DetectionRecord::all_with(instances, &self.categories),
-            object_ids: &a.object_ids,
-            ious: &a.ious,
-            ignored: &a.ignored,
-            created: &a.created,
-            missed: &a.missed,
-            removed: &a.removed,
-            merged: &a.merged,
-            timings_ms,
-        };
+        let detections = outputs::DetectionRecord::all_with(instances, &self.categories);
+        let line = FrameLine { name, timestamp, detections, association: a, timings_ms };
         let path = self.options.out.join("frames.jsonl");
         let text =
             serde_json::to_string(&line).map_err(|e| Error::Write { path: path.clone(), message: e.to_string() })?;
@@ -217,23 +192,8 @@ impl<'a> SequenceMapper<'a> {
 }
 
 /// The instances of a label image, class of value `v` `class_names[v - 1]` (`object` past its
-/// end): one per value present, in increasing order.
+/// end): one per value present, in increasing order, each with its value as its label.
 pub fn masks_by_value(path: &Path, frame: &Frame, class_names: &[String]) -> Result<Instances> {
-    exists(path, "label image")?;
-    let labels = crate::demo::read_labels(path, frame.camera.width, frame.camera.height)?;
-    let mut values: Vec<u16> = labels.iter().copied().filter(|&v| v > 0).collect();
-    values.sort_unstable();
-    values.dedup();
-    let (w, h) = (frame.camera.width, frame.camera.height);
-    let items = values
-        .iter()
-        .map(|&value| Instance {
-            mask: Mask::new(w, h, labels.iter().map(|&v| v == value).collect()).expect("sizes agree"),
-            class_name: class_names.get(value as usize - 1).cloned().unwrap_or_else(|| "object".into()),
-            score: 1.0,
-            bbox: None,
-            label: Some(value as usize),
-        })
-        .collect();
-    Ok(Instances::new(w, h, items)?)
+    let labels = crate::inputs::read_label_image(path, &frame.camera)?;
+    crate::inputs::instances_of_labels(&labels, &frame.camera, |_, v| class_names.get(v as usize - 1).cloned(), true)
 }
