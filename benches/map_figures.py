@@ -83,12 +83,12 @@ def map_one(seg3d, seq, out, masks):
 
 def report(name, runs):
     truths = [t for _, s in runs for t in s["truths"]]
-    eligible = [t for t in truths if t["unoccluded_views"] >= 5]
+    eligible = [t for t in truths if t["counts_for_found_once"]]
     outcome = lambda o: sum(t["outcome"] == o for t in eligible)
     found = [t for t in truths if t["fused_whd_mm"] is not None]
     err = lambda t, i: abs(t["fused_whd_mm"][i] - t["true_whd_mm"][i])
     pooled = [err(t, i) for t in found for i in (0, 1)]
-    occl = [err(t, i) for t in found if t["visible_views"] >= 2 and t["min_occlusion"] >= 0.3 for i in (0, 1)]
+    occl = [err(t, i) for t in found if t["hidden_in_every_view"] for i in (0, 1)]
     within = [err(t, i) <= t["uncertainty_mm"][i] for t in found for i in (0, 1)]
     ratios = [o["median_timings_ms"]["map_ms"] / o["median_timings_ms"]["detect_ms"]
               for o, _ in runs if o["median_timings_ms"]["detect_ms"] > 0]

@@ -160,23 +160,15 @@ pub fn map(a: MapArgs) -> Result<u8> {
 }
 
 fn print_objects(s: &seg3d::map_outputs::MapSummary) {
-    println!("{:>4}  {:<14} {:>5}  {:>9}  {:<34}", "id", "class", "views", "existence", "size W x H x D (90 %)");
+    println!("{:>4}  {:<14} {:>5}  {:>9}  size W x H x D (90 %)", "id", "class", "views", "existence");
     for o in &s.objects {
-        let size = o.size.map_or("-".to_string(), |z| {
-            let [w, h, d] = z.whd_mm;
-            let [uw, uh, ud] = z.uncertainty_mm;
-            format!(
-                "{w:.0} x {h:.0} x {d:.0} mm ± {uw:.1} {uh:.1} {ud:.1}{}",
-                if z.lower_bound { ", lower bound" } else { "" }
-            )
-        });
+        let size = o.size.map_or("-".to_string(), |z| z.measured().text());
         println!("{:>4}  {:<14} {:>5}  {:>9.2}  {size}", o.id, o.class_name, o.views, o.existence);
     }
 }
 
 fn print_score(s: &seg3d::map_scoring::MapScore) {
-    use seg3d::map_scoring::MapScore;
-    let eligible: Vec<_> = s.truths.iter().filter(|t| MapScore::eligible(t)).collect();
+    let eligible: Vec<_> = s.truths.iter().filter(|t| t.counts_for_found_once).collect();
     let once = eligible.iter().filter(|t| t.outcome == "found_once").count();
     let switches: usize = s.truths.iter().map(|t| t.id_switches).sum();
     println!(

@@ -56,6 +56,10 @@ pub struct TruthOutcome {
     pub unoccluded_views: usize,
     /// The least share of it hidden in any frame it is visible in.
     pub min_occlusion: f64,
+    /// Seen unoccluded in 5+ frames: it counts in the found-once rate.
+    pub counts_for_found_once: bool,
+    /// Visible in 2+ frames and at least 30 % hidden in every one of them.
+    pub hidden_in_every_view: bool,
     /// `found_once`, `fragmented`, `merged` or `missed`.
     pub outcome: &'static str,
     /// The map objects that are its.
@@ -101,25 +105,14 @@ impl MapScorer {
     pub fn add_frame(&mut self, index: usize, name: &str, instances: &Instances, a: &FrameAssociation) -> Result<()> {
         let (w, h) = instances.image_size();
         let labels = crate::demo::read_labels(&self.labels.join(format!("{name}.png")), w, h)?;
-        let mut area: HashMap<u16, usize> = HashMap::new();
-        for &l in labels.iter().filter(|&&l| l > 0) {
-            *area.entry(l).or_default() += 1;
-        }
-        for (d, inst) in instances.iter().enumerate() {
-            let mut both: HashMap<u16, usize> = HashMap::new();
-            let mask = inst.mask.as_slice();
-            for (i, &m) in mask.iter().enumerate() {
-                if m && labels[i] > 0 {
-                    *both.entry(labels[i]).or_default() += 1;
-                }
-            }
-            let n = inst.mask.count();
-            let best = both
-                .iter()
-                .map(|(&g, &b)| (g, b as f64 / (n + area[&g] - b) as f64))
-                .max_by(|x, y| x.1.total_cmp(&y.1));
+        let mut ids: Vec<u16> = labels.iter().copied().filter(|&l| l > 0).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        let masks: Vec<&[bool]> = instances.iter().map(|i| i.mask.as_slice()).collect();
+        for (d, row) in crate::demo::mask_ious(&masks, &labels, &ids).iter().enumerate() {
+            let best = ids.iter().zip(row).max_by(|x, y| x.1.total_cmp(y.1));
             let (truth, iou) = match best {
-                Some((g, iou)) if iou >= MATCH_IOU => (Some(g), iou),
+                Some((&g, &iou)) if iou >= MATCH_IOU => (Some(g), iou),
                 _ => (None, 0.0),
             };
             self.ties.push(Tie { frame: index, object: a.object_ids.get(d).copied().flatten(), truth, iou });
@@ -190,6 +183,8 @@ impl MapScorer {
             visible_views: seen.len(),
             unoccluded_views: unoccluded,
             min_occlusion: if seen.is_empty() { 0.0 } else { min_occlusion },
+            counts_for_found_once: unoccluded >= MIN_UNOCCLUDED_VIEWS,
+            hidden_in_every_view: seen.len() >= 2 && min_occlusion >= OCCLUDED,
             outcome,
             map_ids,
             id_switches: self.id_switches(g.id),
@@ -227,16 +222,4 @@ fn final_ids(objects: &[ObjectSummary]) -> HashMap<u64, u64> {
         }
     }
     m
-}
-
-impl MapScore {
-    /// Whether a true object counts in the found-once rate (seen unoccluded in 5 frames).
-    pub fn eligible(t: &TruthOutcome) -> bool {
-        t.unoccluded_views >= MIN_UNOCCLUDED_VIEWS
-    }
-
-    /// Whether a true object is hidden at least 30 % in every view it is in (and in 2 views).
-    pub fn occluded_everywhere(t: &TruthOutcome) -> bool {
-        t.visible_views >= 2 && t.min_occlusion >= OCCLUDED
-    }
 }
