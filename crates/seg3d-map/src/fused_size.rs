@@ -84,11 +84,6 @@ impl ViewSpread {
         }
     }
 
-    /// Views added.
-    pub fn count(&self) -> u32 {
-        self.n
-    }
-
     /// Standard deviation of one view's size, millimetres: the sample's once three views are
     /// in, before that half the mean stated bound (single-frame bounds are about two
     /// standard deviations).

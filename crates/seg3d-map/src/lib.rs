@@ -6,7 +6,7 @@
 //!
 //! 1. every map object's occupied voxels are **rendered** into the frame with the frame's pose,
 //!    z-buffered over all objects, on cells of [`MapConfig::render_cell_px`] pixels, leaving out
-//!    what the frame's depth shows something nearer in front of ([`rendering`]);
+//!    what the frame's depth shows something nearer in front of ([`render`]);
 //! 2. each detection is **associated** with those renderings by mask IoU, with class gating
 //!    ([`MapConfig::class_gate`]) and a one-to-one assignment of least total `1 - IoU`
 //!    (Hungarian, [`assign`]); pairs below [`MapConfig::min_iou`] never match;
@@ -45,7 +45,7 @@ mod hungarian;
 mod map_object;
 mod merging;
 mod object_map;
-pub mod rendering;
+mod rendering;
 mod support_plane_sum;
 mod voxel_grid;
 
@@ -57,5 +57,6 @@ pub use hungarian::assign;
 pub use map_object::{DIRECTION_BINS, MapObject, ObjectSummary, SIZE_MILESTONES, ViewEvidence};
 pub use merging::{merge_duplicates, overlap};
 pub use object_map::{FrameAssociation, MapFrame, ObjectMap};
+pub use rendering::{Cells, Rendering, View, iou, render};
 pub use support_plane_sum::{PlaneSum, WorldPlane};
 pub use voxel_grid::{KeyHasher, KeyMap, Voxel, VoxelGrid, VoxelKey};

@@ -216,11 +216,6 @@ impl VoxelGrid {
     pub fn retain(&mut self, mut keep: impl FnMut(&Voxel) -> bool) {
         self.voxels.retain(|_, v| keep(v));
     }
-
-    /// Keys of the voxels held.
-    pub fn keys(&self) -> impl Iterator<Item = &VoxelKey> {
-        self.voxels.keys()
-    }
 }
 
 #[cfg(test)]

@@ -102,8 +102,7 @@ fn write_scene(
     for (s, c) in summaries.iter().zip(clouds) {
         parts.push(ScenePart { cloud: c, instance: s.id as i32, class: categories.id(&s.class_name) as i32 });
     }
-    let format = if cloud.ascii { seg3d_io::PlyFormat::Ascii } else { seg3d_io::PlyFormat::BinaryLittleEndian };
-    Ok(write_scene_ply(out.join("scene.ply"), &parts, WORLD_FRAME_ID, format, false)?)
+    Ok(write_scene_ply(out.join("scene.ply"), &parts, WORLD_FRAME_ID, outputs::ply_format(cloud), false)?)
 }
 
 /// The box of an object: its fused size's, else the axis-aligned bounds of its points.

@@ -132,7 +132,8 @@ pub fn file_safe(name: &str) -> String {
     if s.is_empty() { "object".into() } else { s }
 }
 
-fn ply_format(opts: CloudOptions) -> PlyFormat {
+/// The PLY encoding `opts` asks for.
+pub fn ply_format(opts: CloudOptions) -> PlyFormat {
     if opts.ascii { PlyFormat::Ascii } else { PlyFormat::BinaryLittleEndian }
 }
 
