@@ -155,6 +155,21 @@ pub fn eye_direction(azimuth_deg: f64, elevation_deg: f64) -> Vector3<f64> {
     Vector3::new(sa * ce, -ca * ce, se)
 }
 
+impl PathPose {
+    /// The camera `distance_m` from `target` at `azimuth_deg` and `elevation_deg`, looking at
+    /// `look_at`.
+    fn around(
+        target: Vector3<f64>,
+        look_at: Vector3<f64>,
+        distance_m: f64,
+        azimuth_deg: f64,
+        elevation_deg: f64,
+    ) -> PathPose {
+        let eye = target + eye_direction(azimuth_deg, elevation_deg) * distance_m;
+        PathPose { pose: CameraPose::look_at(eye, look_at), look_at, distance_m, azimuth_deg, elevation_deg }
+    }
+}
+
 impl CameraPath {
     /// Draws a path of `kind` round `scene`'s target. The orbit keeps the scene's own distance
     /// and elevation (drawn from `config`'s ranges) and starts at its azimuth, so its first
@@ -226,14 +241,7 @@ impl CameraPath {
             CameraPath::Orbit { target_world_m, distance_m, elevation_deg, start_azimuth_deg } => {
                 let azimuth_deg = start_azimuth_deg + 360.0 * frame as f64 / frames as f64;
                 let target = Vector3::from(*target_world_m);
-                let eye = target + eye_direction(azimuth_deg, *elevation_deg) * *distance_m;
-                PathPose {
-                    pose: CameraPose::look_at(eye, target),
-                    look_at: target,
-                    distance_m: *distance_m,
-                    azimuth_deg,
-                    elevation_deg: *elevation_deg,
-                }
+                PathPose::around(target, target, *distance_m, azimuth_deg, *elevation_deg)
             }
             CameraPath::Handheld {
                 target_world_m,
@@ -247,9 +255,8 @@ impl CameraPath {
                 let azimuth_deg = start_azimuth_deg + sweep_deg * t;
                 let (distance_m, elevation_deg) = (distance_m.at(t), elevation_deg.at(t));
                 let target = Vector3::from(*target_world_m);
-                let eye = target + eye_direction(azimuth_deg, elevation_deg) * distance_m;
                 let look_at = target + Vector3::new(wobble_m[0].at(t), wobble_m[1].at(t), wobble_m[2].at(t));
-                PathPose { pose: CameraPose::look_at(eye, look_at), look_at, distance_m, azimuth_deg, elevation_deg }
+                PathPose::around(target, look_at, distance_m, azimuth_deg, elevation_deg)
             }
         }
     }
