@@ -50,7 +50,7 @@ fn map_labels(seq: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
 }
 
 #[test]
-fn an_orbit_with_true_masks_gives_one_object_per_true_object_with_stable_ids() {
+fn an_orbit_with_true_masks_gives_one_object_per_true_object_with_stable_ids_and_sharpening_sizes() {
     let tmp = tempfile::tempdir().unwrap();
     let seq = orbit(tmp.path());
     let out = tmp.path().join("map");
@@ -113,6 +113,21 @@ fn an_orbit_with_true_masks_gives_one_object_per_true_object_with_stable_ids() {
     let header = String::from_utf8_lossy(&scene[..400.min(scene.len())]).into_owned();
     assert!(header.contains("property int instance") && header.contains("comment frame_id world"), "{header}");
     assert!(out.join("viewer.html").is_file() && out.join("background.ply").is_file());
+    // The views of one object sharpen its size, and the map stays its surfaces' size.
+    for o in objects["objects"].as_array().unwrap() {
+        let history = o["size_history"].as_array().unwrap();
+        assert!(history.len() >= 3, "{o}");
+        let first = &history[0];
+        let last = history.last().unwrap();
+        assert!(last["views"].as_u64() > first["views"].as_u64());
+        for i in 0..3 {
+            assert!(last["uncertainty_mm"][i].as_f64() < first["uncertainty_mm"][i].as_f64(), "{o}");
+        }
+    }
+    // Voxels of 2 mm over surfaces: far fewer points than the 12 frames' pixels.
+    let points: u64 = objects["objects"].as_array().unwrap().iter().map(|o| o["points"].as_u64().unwrap()).sum();
+    assert!(points > 0 && points < 12 * 320 * 240 / 4, "{points}");
+    assert!(objects["memory_bytes"].as_u64().unwrap() > 0);
     // A second run into the same folder needs --force, and then replaces the map.
     fails_with(
         &[
@@ -132,29 +147,6 @@ fn an_orbit_with_true_masks_gives_one_object_per_true_object_with_stable_ids() {
         "--force",
     );
     ok(&map_labels(&seq, &out, &["--force"]));
-}
-
-#[test]
-fn the_views_of_one_object_sharpen_its_size_and_the_map_stays_its_surfaces_size() {
-    let tmp = tempfile::tempdir().unwrap();
-    let seq = orbit(tmp.path());
-    let out = tmp.path().join("map");
-    ok(&map_labels(&seq, &out, &[]));
-    let objects = json(&out.join("objects.json"));
-    for o in objects["objects"].as_array().unwrap() {
-        let history = o["size_history"].as_array().unwrap();
-        assert!(history.len() >= 3, "{o}");
-        let first = &history[0];
-        let last = history.last().unwrap();
-        assert!(last["views"].as_u64() > first["views"].as_u64());
-        for i in 0..3 {
-            assert!(last["uncertainty_mm"][i].as_f64() < first["uncertainty_mm"][i].as_f64(), "{o}");
-        }
-    }
-    // Voxels of 2 mm over surfaces: far fewer points than the 12 frames' pixels.
-    let points: u64 = objects["objects"].as_array().unwrap().iter().map(|o| o["points"].as_u64().unwrap()).sum();
-    assert!(points > 0 && points < 12 * 320 * 240 / 4, "{points}");
-    assert!(objects["memory_bytes"].as_u64().unwrap() > 0);
 }
 
 #[test]
