@@ -13,21 +13,30 @@ pub fn read_depth_png(path: impl AsRef<Path>, depth_scale: f64) -> Result<DepthI
     let path = path.as_ref();
     check_depth_scale(depth_scale)?;
     let bytes = std::fs::read(path).map_err(|source| IoError::Read { path: path.to_path_buf(), source })?;
-    let img = image::load_from_memory_with_format(&bytes, image::ImageFormat::Png)
-        .map_err(|e| IoError::DepthFile { path: path.to_path_buf(), message: format!("not a readable PNG ({e})") })?;
+    depth_of_png(&bytes, depth_scale).map_err(|message| IoError::DepthFile { path: path.to_path_buf(), message })
+}
+
+/// Decodes a 16-bit single-channel depth PNG held in memory as [`read_depth_png`] decodes a
+/// file; `what` names it in the error (e.g. "input `depth`").
+pub fn decode_depth_png(bytes: &[u8], depth_scale: f64, what: &str) -> Result<DepthImage> {
+    check_depth_scale(depth_scale)?;
+    depth_of_png(bytes, depth_scale).map_err(|message| IoError::Encoded { what: what.to_string(), message })
+}
+
+/// The depth in a PNG's bytes, or what is wrong with them.
+fn depth_of_png(bytes: &[u8], depth_scale: f64) -> std::result::Result<DepthImage, String> {
+    let img = image::load_from_memory_with_format(bytes, image::ImageFormat::Png)
+        .map_err(|e| format!("not a readable PNG ({e})"))?;
     match img {
         image::DynamicImage::ImageLuma16(buf) => {
             let (w, h) = buf.dimensions();
-            Ok(DepthImage::from_u16(w, h, buf.as_raw(), depth_scale)?)
+            DepthImage::from_u16(w, h, buf.as_raw(), depth_scale).map_err(|e| e.to_string())
         }
-        other => Err(IoError::DepthFile {
-            path: path.to_path_buf(),
-            message: format!(
-                "depth PNGs must be 16-bit single-channel, this one is {:?}; an 8-bit or colour \
-                 PNG is a visualisation, not depth",
-                other.color()
-            ),
-        }),
+        other => Err(format!(
+            "depth PNGs must be 16-bit single-channel, this one is {:?}; an 8-bit or colour \
+             PNG is a visualisation, not depth",
+            other.color()
+        )),
     }
 }
 

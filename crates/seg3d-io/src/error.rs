@@ -47,6 +47,14 @@ pub enum IoError {
         /// What is wrong and what was expected.
         message: String,
     },
+    /// An encoded image held in memory (not a file) could not be decoded.
+    #[error("{what}: {message}")]
+    Encoded {
+        /// What it is (e.g. "input `image`").
+        what: String,
+        /// What is wrong and what was expected.
+        message: String,
+    },
     /// A colour or mask image could not be decoded.
     #[error("image {path}: {message}")]
     ImageFile {

@@ -19,7 +19,23 @@ pub(crate) fn read_image(path: &Path, what: &str) -> Result<DynamicImage> {
 /// converted to RGB8.
 pub fn read_color(path: impl AsRef<Path>) -> Result<ColorImage> {
     let path = path.as_ref();
-    let img = read_image(path, "PNG, JPEG or TIFF colour image")?;
+    rgb_of(read_image(path, COLOR_FORMATS)?)
+}
+
+/// Decodes a PNG, JPEG or TIFF colour image held in memory, converted as [`read_color`]
+/// converts a file; `what` names it in the error (e.g. "input `image`").
+pub fn decode_color(bytes: &[u8], what: &str) -> Result<ColorImage> {
+    let img = image::load_from_memory(bytes).map_err(|e| IoError::Encoded {
+        what: what.to_string(),
+        message: format!("not a readable {COLOR_FORMATS} ({e})"),
+    })?;
+    rgb_of(img)
+}
+
+/// What a colour image may be.
+const COLOR_FORMATS: &str = "PNG, JPEG or TIFF colour image";
+
+fn rgb_of(img: DynamicImage) -> Result<ColorImage> {
     let rgb = img.to_rgb8();
     let (width, height) = rgb.dimensions();
     Ok(ColorImage::from_rgb8(width, height, rgb.into_raw())?)

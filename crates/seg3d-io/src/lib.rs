@@ -30,14 +30,14 @@ mod scene_ply;
 mod trajectories;
 
 pub use camera_file::{camera_from_json, camera_from_ros_yaml, read_camera};
-pub use depth_file::{read_depth, read_depth_npy, read_depth_png, read_depth_tiff};
+pub use depth_file::{decode_depth_png, read_depth, read_depth_npy, read_depth_png, read_depth_tiff};
 pub use detections3d::{
     BoundingBox3D, Detection3D, Detection3DArray, Header, Object3D, ObjectHypothesis, ObjectHypothesisWithPose, Pose,
     PoseWithCovariance, Quaternion, Time, Xyz,
 };
 pub use error::{IoError, Result};
 pub use extrinsics::Extrinsics;
-pub use image_file::{read_color, read_mask_png};
+pub use image_file::{decode_color, read_color, read_mask_png};
 pub use label_image::{InstanceLabels, write_mask_png};
 pub use output_file::{write_output_file, write_output_with};
 pub use pcd::{PcdFormat, write_pcd, write_pcd_to};
