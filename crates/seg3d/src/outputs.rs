@@ -344,6 +344,15 @@ fn write_clouds(
     write_scene_ply(dir.join(&scene), &parts, frame_id, ply_format(opts.cloud), false)?;
     written.push(dir.join(&scene));
 
+    let boxes = in_frame("detections3d", frame, "json");
+    detections3d(lifted, frame, opts.stamp.unwrap_or(0.0))?.write(dir.join(&boxes), false)?;
+    written.push(dir.join(&boxes));
+    Ok((files, bg, scene, boxes))
+}
+
+/// What `detections3d.json` holds for `lifted` in `frame` (`None`: the camera's), stamped
+/// `stamp` seconds: one box per lifted instance that has one, its index as id.
+pub fn detections3d(lifted: &LiftedFrame, frame: Option<&CoordinateFrame>, stamp: f64) -> Result<Detection3DArray> {
     let objects: Vec<Object3D> = lifted
         .instances
         .iter()
@@ -357,11 +366,8 @@ fn write_clouds(
             })
         })
         .collect();
-    let stamp = Time::from_seconds(opts.stamp.unwrap_or(0.0))?;
-    let boxes = in_frame("detections3d", frame, "json");
-    Detection3DArray::new(stamp, frame_id, &objects).write(dir.join(&boxes), false)?;
-    written.push(dir.join(&boxes));
-    Ok((files, bg, scene, boxes))
+    let frame_id = frame.map_or(CAMERA_FRAME_ID, |f| f.frame_id.as_str());
+    Ok(Detection3DArray::new(Time::from_seconds(stamp)?, frame_id, &objects))
 }
 
 /// Writes clouds, report, masks, viewer and images into `dir` (which [`prepare_dir`] made).

@@ -1,10 +1,10 @@
 //! Detection then lifting, for one frame at a time, with per-stage timings.
 
-use std::cell::RefCell;
 use std::path::Path;
+use std::sync::Mutex;
 use std::time::Instant;
 
-use seg3d_core::Instances;
+use seg3d_core::{ColorImage, Instances};
 use seg3d_lift::{LiftConfig, LiftedFrame, Lifter};
 use seg3d_model::{MaskRcnn, RgbImage, WeightFile, as_instances};
 use serde::Serialize;
@@ -125,19 +125,20 @@ pub struct FrameResult {
 }
 
 /// A loaded model and lifting options. The lifter (with its per-pixel ray table) is kept
-/// between frames of the same camera.
+/// between frames of the same camera. A pipeline can be shared between threads (a server's
+/// workers): detection runs on all of them at once, lifting one at a time.
 pub struct Pipeline {
     model: MaskRcnn,
     lift_config: LiftConfig,
     classes: Option<Vec<String>>,
-    lifter: RefCell<Option<Lifter>>,
+    lifter: Mutex<Option<Lifter>>,
 }
 
 impl Pipeline {
     /// A pipeline with `model` and `lift_config` (validated here).
     pub fn new(model: MaskRcnn, lift_config: LiftConfig) -> Result<Pipeline> {
         lift_config.validate()?;
-        Ok(Pipeline { model, lift_config, classes: None, lifter: RefCell::new(None) })
+        Ok(Pipeline { model, lift_config, classes: None, lifter: Mutex::new(None) })
     }
 
     /// Keeps only detections of these classes.
@@ -158,7 +159,11 @@ impl Pipeline {
 
     /// Runs the detector only: the instances it finds in `frame`'s colour image.
     pub fn detect(&self, frame: &Frame) -> Result<Instances> {
-        let c = &frame.color;
+        self.detect_color(&frame.color)
+    }
+
+    /// Runs the detector only: the instances it finds in a colour image.
+    pub fn detect_color(&self, c: &ColorImage) -> Result<Instances> {
         let image = RgbImage::new(c.width() as usize, c.height() as usize, c.as_bytes())?;
         let mut detections = self.model.detect(image)?;
         if let Some(classes) = &self.classes {
@@ -173,7 +178,14 @@ impl Pipeline {
         let instances = self.detect(frame)?;
         let detect_ms = ms(t0);
         let t1 = Instant::now();
-        let mut lifter = self.lifter.borrow_mut();
+        // After a panic while lifting (a bug, caught by a server) the cached lifter may be half
+        // updated: it is dropped and built again.
+        let mut lifter = self.lifter.lock().unwrap_or_else(|poisoned| {
+            self.lifter.clear_poison();
+            let mut lifter = poisoned.into_inner();
+            *lifter = None;
+            lifter
+        });
         if lifter.as_ref().is_none_or(|l| *l.camera() != frame.camera) {
             *lifter = Some(Lifter::new(frame.camera.clone(), self.lift_config.clone())?);
         }
