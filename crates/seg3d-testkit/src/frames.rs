@@ -71,3 +71,13 @@ pub fn load_rgb(path: &Path) -> (usize, usize, Vec<u8>) {
     let img = image::open(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display())).to_rgb8();
     (img.width() as usize, img.height() as usize, img.into_raw())
 }
+
+/// The sample frame (`data/sample`): RGB bytes, raw 16-bit depth (1000 units per metre),
+/// width, height.
+pub fn sample_rgbd() -> (Vec<u8>, Vec<u16>, u32, u32) {
+    let dir = crate::repo_root().join("data/sample");
+    let rgb = image::open(dir.join("color.png")).expect("data/sample/color.png").to_rgb8();
+    let depth = image::open(dir.join("depth.png")).expect("data/sample/depth.png").to_luma16();
+    let (w, h) = rgb.dimensions();
+    (rgb.into_raw(), depth.into_raw(), w, h)
+}
