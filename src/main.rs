@@ -38,6 +38,11 @@ enum Command {
     /// sharpen with every view (objects.json, objects/, scene.ply, detections3d.json,
     /// viewer.html, a report per frame naming each detection's object).
     Map(cli::map::MapArgs),
+    /// Serve models over HTTP with KServe's Open Inference Protocol (V2), the protocol Triton's
+    /// and KServe's clients speak: health, metadata, inference (JSON or binary tensors), and
+    /// Prometheus metrics at /metrics. Runs until SIGTERM or SIGINT, then finishes the requests
+    /// it admitted.
+    Serve(cli::serve::ServeArgs),
     /// Summarise a weights file: config, tensor count, parameters, dtypes; checks the tensor
     /// digests and that every value is finite.
     Inspect(cli::inspect::InspectArgs),
@@ -72,6 +77,7 @@ fn main() -> ExitCode {
         Command::Detect(a) => cli::detect::detect(a),
         Command::Lift(a) => cli::lift::lift(a),
         Command::Map(a) => cli::map::map(a),
+        Command::Serve(a) => cli::serve::serve(a),
         Command::Inspect(a) => cli::inspect::inspect(a).map(|_| EXIT_OK),
         Command::Synth(a) => cli::synth::synth(a).map(|_| EXIT_OK),
         Command::Eval(a) => cli::eval::eval(a).map(|_| EXIT_OK),

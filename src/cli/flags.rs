@@ -197,6 +197,20 @@ pub fn parse_backend(s: &str) -> std::result::Result<Backend, String> {
     s.parse()
 }
 
+impl DetectorFlags {
+    /// The model options these flags give, with a class filter and a detection cap.
+    pub fn options(&self, classes: Option<Vec<String>>, max_detections: Option<usize>) -> ModelOptions {
+        ModelOptions {
+            score_thresh: self.score_thresh,
+            max_detections,
+            subdivision_steps: self.subdivision_steps,
+            classes,
+            min_size: self.min_size,
+            max_size: self.max_size,
+        }
+    }
+}
+
 impl DepthFlags {
     /// The lifting options these flags give.
     pub fn lift_config(&self) -> Result<LiftConfig> {
@@ -257,14 +271,7 @@ impl ModelFlags {
     }
 
     fn options(&self) -> ModelOptions {
-        ModelOptions {
-            score_thresh: self.detector.score_thresh,
-            max_detections: self.max_detections,
-            subdivision_steps: self.detector.subdivision_steps,
-            classes: self.classes.clone(),
-            min_size: self.detector.min_size,
-            max_size: self.detector.max_size,
-        }
+        self.detector.options(self.classes.clone(), self.max_detections)
     }
 
     /// The device, then the model on it; says what was loaded, where and how fast.

@@ -17,5 +17,6 @@ pub mod map;
 pub mod output;
 pub mod progress;
 pub mod run;
+pub mod serve;
 pub mod synth;
 pub mod table;
