@@ -4,6 +4,9 @@
 #
 #   mesa-vulkan-drivers libvulkan1  the wgpu tests on Mesa's software Vulkan (lavapipe)
 #   chromium                        the viewer test (crates/seg3d-viewer/tests/viewer_browser.rs)
+#   python3 python3-venv            the server's client test (tests/cli_serve.rs) runs Triton's
+#                                   client, tritonclient[http] from PyPI, in a venv outside the
+#                                   clone: $SEG3D_CLIENT_VENV, by default ~/.cache/seg3d-client-venv
 #
 # Installing needs root (or sudo); without either it names the command to run and stops.
 # Extra arguments go to `cargo test` (e.g. `scripts/test.sh --test sizes`).
@@ -26,6 +29,16 @@ if [ -z "${SEG3D_CHROMIUM:-}" ] && ! command -v chromium chromium-browser google
   need+=(chromium)
 fi
 
+# The client venv needs Python's venv module (Debian splits it into python3-venv).
+client_venv="${SEG3D_CLIENT_VENV:-$HOME/.cache/seg3d-client-venv}"
+if [ ! -x "$client_venv/bin/python" ]; then
+  if ! command -v python3 >/dev/null; then
+    need+=(python3 python3-venv)
+  elif ! python3 -c 'import ensurepip, venv' 2>/dev/null; then
+    need+=(python3-venv)
+  fi
+fi
+
 if [ ${#need[@]} -gt 0 ]; then
   if ! command -v apt-get >/dev/null; then
     echo "scripts/test.sh: not a Debian/Ubuntu machine: install ${need[*]} (or their equivalents) yourself;" \
@@ -46,6 +59,16 @@ if [ ${#need[@]} -gt 0 ]; then
     "${as_root[@]}" apt-get install -y -qq "${need[@]}"
   fi
 fi
+
+# tritonclient[http], pinned in tests/clients/requirements.txt, into the client venv (once).
+requirements=tests/clients/requirements.txt
+if ! cmp -s "$requirements" "$client_venv/seg3d-requirements.txt" 2>/dev/null; then
+  echo "scripts/test.sh: installing $(grep -v '^#' "$requirements" | xargs) into $client_venv"
+  python3 -m venv "$client_venv"
+  "$client_venv/bin/pip" install --quiet --disable-pip-version-check -r "$requirements"
+  cp "$requirements" "$client_venv/seg3d-requirements.txt"
+fi
+export SEG3D_CLIENT_PYTHON="$client_venv/bin/python"
 
 # The Vulkan loader wants a runtime folder; a bare container has none.
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp/seg3d-xdg-runtime}"
