@@ -26,22 +26,25 @@ pub struct RequestFrame {
     pub stamp: f64,
 }
 
-/// Reads the frame out of `request`. `default_depth_scale` (units per metre) serves 16-bit
-/// depth sent without the request parameter `depth_scale`.
-pub fn frame_of(request: &InferRequest, default_depth_scale: Option<f64>) -> Result<RequestFrame, RequestError> {
+/// Reads the frame out of `request`, taking the image and depth values out of it (they are
+/// not copied). `default_depth_scale` (units per metre) serves 16-bit depth sent without the
+/// request parameter `depth_scale`.
+pub fn frame_of(request: &mut InferRequest, default_depth_scale: Option<f64>) -> Result<RequestFrame, RequestError> {
     let params = Parameters::read(&request.parameters)?;
-    let find = |name: &str| request.inputs.iter().find(|t| t.name == name);
-    let image = find(IMAGE).ok_or_else(|| {
+    let position = |name: &str| request.inputs.iter().position(|t| t.name == name);
+    let (image, depth) = (position(IMAGE), position(DEPTH));
+    let image = image.ok_or_else(|| {
         RequestError::bad_request(format!(
             "input `{IMAGE}` is missing: send the colour image as UINT8 [H, W, 3] or as BYTES [1] holding a PNG or JPEG"
         ))
     })?;
-    let color = color_of(image)?;
-    let depth = match find(DEPTH) {
+    let color = color_of(&mut request.inputs[image])?;
+    let depth = match depth {
         None => None,
         Some(d) => {
             let scale = params.depth_scale.or(default_depth_scale);
-            let depth = depth_of(d, scale)?;
+            let metres = matches!(request.inputs[d].values, Values::F32(_));
+            let depth = depth_of(&mut request.inputs[d], scale)?;
             if (depth.width(), depth.height()) != (color.width(), color.height()) {
                 return Err(RequestError::bad_request(format!(
                     "input `{DEPTH}` is {}x{} (W x H) but input `{IMAGE}` is {}x{}; send depth aligned with the colour image",
@@ -51,12 +54,19 @@ pub fn frame_of(request: &InferRequest, default_depth_scale: Option<f64>) -> Res
                     color.height()
                 )));
             }
-            let camera = camera_of(find(INTRINSICS), find(DISTORTION), &color, &d.values, scale, params.depth_kind)?;
+            let find = |name: &str| request.inputs.iter().find(|t| t.name == name);
+            let scale = if metres { None } else { scale };
+            let camera = camera_of(find(INTRINSICS), find(DISTORTION), &color, scale, params.depth_kind)?;
             Some((depth, camera))
         }
     };
-    let pose = find(POSE).map(pose_of).transpose()?;
+    let pose = request.inputs.iter().find(|t| t.name == POSE).map(pose_of).transpose()?;
     Ok(RequestFrame { color, depth, pose, stamp: params.stamp })
+}
+
+/// The values of `t`, taken out of it.
+fn take(t: &mut Tensor) -> Values {
+    std::mem::replace(&mut t.values, Values::U8(Vec::new()))
 }
 
 /// seg3d's request parameters, checked.
@@ -154,20 +164,22 @@ fn encoded_file<'a>(t: &Tensor, values: &'a [Vec<u8>]) -> Result<&'a [u8], Reque
     }
 }
 
-fn color_of(t: &Tensor) -> Result<ColorImage, RequestError> {
-    match &t.values {
+fn color_of(t: &mut Tensor) -> Result<ColorImage, RequestError> {
+    let (h, w) = match &t.values {
+        Values::U8(_) => image_dims(t, 3, "[H, W, 3] (RGB)")?,
+        _ => (0, 0),
+    };
+    match take(t) {
         Values::U8(rgb) => {
-            let (h, w) = image_dims(t, 3, "[H, W, 3] (RGB)")?;
-            ColorImage::from_rgb8(w, h, rgb.clone())
-                .map_err(|e| RequestError::bad_request(format!("input `{IMAGE}`: {e}")))
+            ColorImage::from_rgb8(w, h, rgb).map_err(|e| RequestError::bad_request(format!("input `{IMAGE}`: {e}")))
         }
-        Values::Bytes(b) => seg3d_io::decode_color(encoded_file(t, b)?, &format!("input `{IMAGE}`"))
+        Values::Bytes(b) => seg3d_io::decode_color(encoded_file(t, &b)?, &format!("input `{IMAGE}`"))
             .map_err(|e| RequestError::bad_request(e.to_string())),
         _ => unreachable!("Datatype::parse keeps `image` to UINT8 and BYTES"),
     }
 }
 
-fn depth_of(t: &Tensor, scale: Option<f64>) -> Result<DepthImage, RequestError> {
+fn depth_of(t: &mut Tensor, scale: Option<f64>) -> Result<DepthImage, RequestError> {
     let need_scale = || {
         scale.ok_or_else(|| {
             RequestError::bad_request(format!(
@@ -177,17 +189,17 @@ fn depth_of(t: &Tensor, scale: Option<f64>) -> Result<DepthImage, RequestError> 
         })
     };
     let bad = |e: String| RequestError::bad_request(format!("input `{DEPTH}`: {e}"));
-    match &t.values {
-        Values::U16(raw) => {
-            let (h, w) = image_dims(t, 1, "[H, W]")?;
-            DepthImage::from_u16(w, h, raw, need_scale()?).map_err(|e| bad(e.to_string()))
+    let (h, w) = match &t.values {
+        Values::U16(_) | Values::F32(_) => image_dims(t, 1, "[H, W]")?,
+        _ => (0, 0),
+    };
+    match take(t) {
+        Values::U16(raw) => DepthImage::from_u16(w, h, &raw, need_scale()?).map_err(|e| bad(e.to_string())),
+        Values::F32(metres) => DepthImage::from_metres(w, h, metres).map_err(|e| bad(e.to_string())),
+        Values::Bytes(b) => {
+            seg3d_io::decode_depth_png(encoded_file(t, &b)?, need_scale()?, &format!("input `{DEPTH}`"))
+                .map_err(|e| RequestError::bad_request(e.to_string()))
         }
-        Values::F32(metres) => {
-            let (h, w) = image_dims(t, 1, "[H, W]")?;
-            DepthImage::from_metres(w, h, metres.clone()).map_err(|e| bad(e.to_string()))
-        }
-        Values::Bytes(b) => seg3d_io::decode_depth_png(encoded_file(t, b)?, need_scale()?, &format!("input `{DEPTH}`"))
-            .map_err(|e| RequestError::bad_request(e.to_string())),
         _ => unreachable!("Datatype::parse keeps `depth` to UINT16, FP32 and BYTES"),
     }
 }
@@ -201,8 +213,7 @@ fn camera_of(
     intrinsics: Option<&Tensor>,
     distortion: Option<&Tensor>,
     color: &ColorImage,
-    depth: &Values,
-    scale: Option<f64>,
+    depth_scale: Option<f64>,
     depth_kind: Option<DepthKind>,
 ) -> Result<Camera, RequestError> {
     let t = intrinsics.ok_or_else(|| {
@@ -236,7 +247,7 @@ fn camera_of(
         camera.distortion = Some(Distortion::from_opencv(coefficients));
     }
     // What a camera file would say of the depth: its scale when 16-bit, its kind when given.
-    camera.depth_scale = if matches!(depth, Values::F32(_)) { None } else { scale };
+    camera.depth_scale = depth_scale;
     camera.depth_kind = depth_kind;
     camera.validate().map_err(|e| bad(e.to_string()))?;
     Ok(camera)
@@ -262,14 +273,14 @@ mod tests {
     }
 
     fn frame_err(json: &str) -> String {
-        frame_of(&request(json), None).unwrap_err().message().to_string()
+        frame_of(&mut request(json), None).unwrap_err().message().to_string()
     }
 
     const IMAGE_2X1: &str = r#"{"name":"image","shape":[1,2,3],"datatype":"UINT8","data":[1,2,3,4,5,6]}"#;
 
     #[test]
     fn a_colour_image_alone_is_a_frame_without_depth() {
-        let f = frame_of(&request(&format!(r#"{{"inputs":[{IMAGE_2X1}]}}"#)), None).unwrap();
+        let f = frame_of(&mut request(&format!(r#"{{"inputs":[{IMAGE_2X1}]}}"#)), None).unwrap();
         assert_eq!((f.color.width(), f.color.height()), (2, 1));
         assert_eq!(f.color.as_bytes(), [1, 2, 3, 4, 5, 6]);
         assert!(f.depth.is_none() && f.pose.is_none());
@@ -283,7 +294,7 @@ mod tests {
                {{"name":"intrinsics","shape":[3,3],"datatype":"FP64","data":[500,0,1,0,400,0.5,0,0,1]}}],
                "parameters":{{"depth_scale":1000,"depth_kind":"ray","stamp":12.5}}}}"#
         );
-        let f = frame_of(&request(&json), None).unwrap();
+        let f = frame_of(&mut request(&json), None).unwrap();
         let (depth, camera) = f.depth.unwrap();
         assert_eq!(depth.as_slice(), [1.0, 2.0]);
         assert_eq!((camera.fx, camera.fy, camera.cx, camera.cy), (500.0, 400.0, 1.0, 0.5));

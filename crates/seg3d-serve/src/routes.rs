@@ -270,8 +270,9 @@ async fn serve(app: Arc<AppState>, model: Arc<ServedModel>, request: Request) ->
     };
     let default_scale = app.config.default_depth_scale;
     let decoded = tokio::task::spawn_blocking(move || {
-        let request = infer_request::parse(&body, header_length.as_deref())?;
-        let frame = request_frame::frame_of(&request, default_scale)?;
+        let mut request = infer_request::parse(&body, header_length.as_deref())?;
+        drop(body);
+        let frame = request_frame::frame_of(&mut request, default_scale)?;
         let selected = infer_response::select(&request, frame.depth.is_some(), frame.pose.is_some())?;
         Ok::<_, RequestError>((request.id, selected, frame))
     })
