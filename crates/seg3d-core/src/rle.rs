@@ -33,24 +33,45 @@ pub struct CocoRle {
 }
 
 impl CocoRle {
-    /// Encodes a mask exactly as `pycocotools.mask.encode` does.
+    /// Encodes a mask exactly as `pycocotools.mask.encode` does. Only the rectangle of rows
+    /// and columns that hold the mask is walked pixel by pixel; the background around it is
+    /// counted in bulk (a detection's mask covers a few percent of the image).
     pub fn encode(mask: &Mask) -> CocoRle {
-        let (w, h) = (mask.width(), mask.height());
-        let mut runs = Vec::new();
-        let (mut value, mut run) = (false, 0u32);
-        for u in 0..w {
-            for v in 0..h {
-                if mask.get(u, v) == value {
-                    run += 1;
-                } else {
-                    runs.push(run);
-                    value = !value;
-                    run = 1;
-                }
+        let (w, h) = (mask.width() as usize, mask.height() as usize);
+        let data = mask.as_slice();
+        let (mut u0, mut u1, mut v0, mut v1) = (w, 0, h, 0);
+        for (v, row) in data.chunks_exact(w.max(1)).enumerate() {
+            if let (Some(first), Some(last)) = (row.iter().position(|&b| b), row.iter().rposition(|&b| b)) {
+                (u0, u1, v0, v1) = (u0.min(first), u1.max(last + 1), v0.min(v), v + 1);
             }
         }
+        let mut runs = Vec::new();
+        let (mut value, mut run) = (false, 0u32);
+        let mut add = |pixel: bool, count: usize| {
+            if count == 0 {
+                return;
+            }
+            if pixel == value {
+                run += count as u32;
+            } else {
+                runs.push(run);
+                value = pixel;
+                run = count as u32;
+            }
+        };
+        for u in 0..w {
+            if !(u0..u1).contains(&u) {
+                add(false, h);
+                continue;
+            }
+            add(false, v0);
+            for v in v0..v1 {
+                add(data[v * w + u], 1);
+            }
+            add(false, h - v1);
+        }
         runs.push(run);
-        CocoRle { height: h, width: w, runs }
+        CocoRle { height: h as u32, width: w as u32, runs }
     }
 
     /// From uncompressed runs (COCO's `{"size": [h, w], "counts": [...]}` with
@@ -247,6 +268,49 @@ mod tests {
         // 1, 2, 3, then 1 - 2 = -1 -> 0x1f -> 'O'.
         assert_eq!(encode_counts(&[1, 2, 3, 1]), "123O");
         assert_eq!(decode_counts("123O").unwrap(), vec![1, 2, 3, 1]);
+    }
+
+    /// The column-major walk over every pixel, as pycocotools does it.
+    fn encode_every_pixel(mask: &Mask) -> Vec<u32> {
+        let mut runs = Vec::new();
+        let (mut value, mut run) = (false, 0u32);
+        for u in 0..mask.width() {
+            for v in 0..mask.height() {
+                if mask.get(u, v) == value {
+                    run += 1;
+                } else {
+                    runs.push(run);
+                    value = !value;
+                    run = 1;
+                }
+            }
+        }
+        runs.push(run);
+        runs
+    }
+
+    #[test]
+    fn walking_only_the_masks_rectangle_gives_the_runs_of_every_pixel() {
+        // Blobs, lines, single pixels, the image's corners and edges, empty and full masks.
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 33) as u32
+        };
+        for case in 0..300 {
+            let (w, h) = (1 + next() % 23, 1 + next() % 17);
+            let (cu, cv, r) = (next() % w, next() % h, next() % 8);
+            let density = next() % 4;
+            let mask = Mask::from_fn(w, h, |u, v| match case % 4 {
+                0 => false,
+                1 => true,
+                2 => u.abs_diff(cu) + v.abs_diff(cv) <= r,
+                _ => (u * 31 + v * 17 + case) % 4 < density,
+            });
+            let rle = CocoRle::encode(&mask);
+            assert_eq!(rle.runs, encode_every_pixel(&mask), "case {case}: {w}x{h}");
+            assert_eq!(rle.decode(), mask);
+        }
     }
 
     #[test]
