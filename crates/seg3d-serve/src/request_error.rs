@@ -83,11 +83,6 @@ impl RequestError {
     pub fn message(&self) -> &str {
         &self.message
     }
-
-    /// Seconds after which to try again, when that will help.
-    pub fn retry_after_s(&self) -> Option<u64> {
-        self.retry_after_s
-    }
 }
 
 impl IntoResponse for RequestError {

@@ -201,7 +201,7 @@ pub enum Encoded<'a> {
 
 /// The shape `shape` of input `name`, checked: no negative dimension, an element count that
 /// fits in memory.
-pub fn checked_shape(name: &str, shape: &[i64]) -> Result<(Vec<usize>, usize), RequestError> {
+fn checked_shape(name: &str, shape: &[i64]) -> Result<(Vec<usize>, usize), RequestError> {
     let bad = |why: &str| RequestError::bad_request(format!("input `{name}`: shape {shape:?} {why}"));
     let dims: Vec<usize> = shape
         .iter()
