@@ -19,6 +19,7 @@ pub fn flag(field: OptionField) -> &'static str {
         OptionField::Device => "--device",
         OptionField::Extrinsics => "--extrinsics",
         OptionField::Force => "--force",
+        OptionField::Resume => "--resume",
         OptionField::Frames => "--frames",
         OptionField::MaxDetections => "--max-detections",
         OptionField::MaxSize => "--max-size",
@@ -31,6 +32,9 @@ pub fn flag(field: OptionField) -> &'static str {
         OptionField::PoseNoise => "--pose-noise",
         OptionField::ScoreThresh => "--score-thresh",
         OptionField::Sequence => "--sequence",
+        OptionField::Sequences => "--sequences",
+        OptionField::ShardCount => "--shard-count",
+        OptionField::ShardIndex => "--shard-index",
         OptionField::SubdivisionSteps => "--subdivision-steps",
         OptionField::Weights => "--weights",
     }

@@ -29,6 +29,8 @@ pub enum OptionField {
     Extrinsics,
     /// Permission to write into an existing output folder.
     Force,
+    /// Skipping the units of a sharded run that are done, redoing partial ones.
+    Resume,
     /// Frames per synthetic sequence.
     Frames,
     /// [`ModelOptions::max_detections`](crate::ModelOptions::max_detections).
@@ -53,6 +55,12 @@ pub enum OptionField {
     ScoreThresh,
     /// The camera path of a synthetic sequence (orbit, handheld).
     Sequence,
+    /// A list of sequence folders, or a folder of them.
+    Sequences,
+    /// How many shards a run is split into.
+    ShardCount,
+    /// Which shard of a run this process does, from 0.
+    ShardIndex,
     /// [`ModelOptions::subdivision_steps`](crate::ModelOptions::subdivision_steps).
     SubdivisionSteps,
     /// A weights file.
@@ -70,6 +78,7 @@ impl OptionField {
             OptionField::Device => "device",
             OptionField::Extrinsics => "extrinsics",
             OptionField::Force => "force",
+            OptionField::Resume => "resume",
             OptionField::Frames => "frames",
             OptionField::MaxDetections => "max_detections",
             OptionField::MaxSize => "max_size",
@@ -82,6 +91,9 @@ impl OptionField {
             OptionField::PoseNoise => "pose_noise",
             OptionField::ScoreThresh => "score_thresh",
             OptionField::Sequence => "sequence",
+            OptionField::Sequences => "sequences",
+            OptionField::ShardCount => "shard_count",
+            OptionField::ShardIndex => "shard_index",
             OptionField::SubdivisionSteps => "subdivision_steps",
             OptionField::Weights => "weights",
         }

@@ -14,6 +14,7 @@ pub mod error;
 pub mod eval;
 pub mod font;
 pub mod inputs;
+pub mod manifest;
 pub mod map_options;
 pub mod map_outputs;
 pub mod map_scoring;
@@ -22,8 +23,13 @@ pub mod models;
 pub mod outputs;
 pub mod pipeline;
 pub mod render;
+pub mod sharding;
 pub mod size_figure;
 pub mod synth;
+pub mod unit_outputs;
+
+/// seg3d's version, as manifests and done markers record it.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 
 pub use backend::Backend;
 pub use error::{Error, Result};
