@@ -16,7 +16,8 @@ use clap::{Parser, Subcommand};
     about = "RGB-D frames to 3D object instances: Mask R-CNN / PointRend on Burn, lifted to coloured point clouds",
     after_help = "Exit codes: 0 success, 1 other failure (writing, device error while running), 2 bad usage \
                   or input, 3 output folder exists (use --force), 4 backend cannot start, 5 some frames \
-                  of a sequence failed (the others were written)."
+                  of a sequence failed (the others were written), 6 a sharded run is incomplete (seg3d merge: \
+                  resubmit with --resume)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -38,6 +39,11 @@ enum Command {
     /// sharpen with every view (objects.json, objects/, scene.ply, detections3d.json,
     /// viewer.html, a report per frame naming each detection's object).
     Map(cli::map::MapArgs),
+    /// Merge the manifests of a sharded `run` (one per shard, in OUT/manifest/) into
+    /// OUT/manifest.jsonl and report what is done, failed (retryable or bad input) and
+    /// missing. Exit 0 when every unit is done, 6 when some are missing or failed retryably
+    /// (resubmit with --resume), 2 when some have bad input.
+    Merge(cli::merge::MergeArgs),
     /// Serve models over HTTP with KServe's Open Inference Protocol (V2), the protocol Triton's
     /// and KServe's clients speak: health, metadata, inference (JSON or binary tensors), and
     /// Prometheus metrics at /metrics. Runs until SIGTERM or SIGINT, then finishes the requests
@@ -77,6 +83,7 @@ fn main() -> ExitCode {
         Command::Detect(a) => cli::detect::detect(a),
         Command::Lift(a) => cli::lift::lift(a),
         Command::Map(a) => cli::map::map(a),
+        Command::Merge(a) => cli::merge::merge(a),
         Command::Serve(a) => cli::serve::serve(a),
         Command::Inspect(a) => cli::inspect::inspect(a).map(|_| EXIT_OK),
         Command::Synth(a) => cli::synth::synth(a).map(|_| EXIT_OK),

@@ -19,6 +19,9 @@ pub const EXIT_OUTPUT_EXISTS: u8 = 3;
 pub const EXIT_BACKEND: u8 = 4;
 /// Exit code: a sequence ran but some of its frames failed (the others were written).
 pub const EXIT_SOME_FRAMES_FAILED: u8 = 5;
+/// Exit code of `seg3d merge`: the sharded run is incomplete (units missing, or failed in a
+/// way a retry may fix); resubmitting it with `--resume` does the rest.
+pub const EXIT_INCOMPLETE: u8 = 6;
 
 /// The process exit code for `e`.
 pub fn exit_code(e: &Error) -> u8 {

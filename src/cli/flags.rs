@@ -14,7 +14,7 @@ use seg3d_core::DepthKind;
 use seg3d_lift::{DepthRange, LiftConfig, OutlierFilter};
 use seg3d_model::{DigestStatus, MaskRcnn};
 
-#[derive(Args)]
+#[derive(Args, Debug)]
 pub struct ModelFlags {
     /// Weights file (safetensors with the seg3d config in its metadata).
     #[arg(long, value_name = "FILE")]
@@ -30,7 +30,7 @@ pub struct ModelFlags {
 }
 
 /// How a model runs: `seg3d run`'s and `seg3d eval`'s options.
-#[derive(Args, Clone)]
+#[derive(Args, Clone, Debug)]
 pub struct DetectorFlags {
     /// Burn backend.
     #[arg(long, default_value = "flex", value_parser = parse_backend)]
@@ -54,7 +54,7 @@ pub struct DetectorFlags {
     pub max_size: Option<usize>,
 }
 
-#[derive(Args)]
+#[derive(Args, Debug)]
 pub struct DepthFlags {
     /// Depth PNG units per metre (overrides the camera file's depth_scale).
     #[arg(long, value_name = "S")]
@@ -88,7 +88,7 @@ pub struct DepthFlags {
     pub band: Option<f32>,
 }
 
-#[derive(Args)]
+#[derive(Args, Debug)]
 pub struct OutFlags {
     /// Output folder (refused if it exists, unless --force).
     #[arg(long, value_name = "DIR")]
@@ -105,7 +105,7 @@ pub struct OutFlags {
 }
 
 /// What `detect` and `run` write besides each image's own files.
-#[derive(Args)]
+#[derive(Args, Debug)]
 pub struct MaskFlags {
     /// Also write one COCO results file for the whole set, `results.json` in --out
     /// (image_id = the image's position in the set from 0, category_id, bbox x y w h, score,
@@ -119,14 +119,14 @@ pub struct MaskFlags {
 }
 
 /// Results file formats.
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum ResultsFormat {
     /// COCO results JSON.
     Coco,
 }
 
 /// Frames to write outputs in besides the camera's.
-#[derive(Args)]
+#[derive(Args, Debug)]
 pub struct PoseFlags {
     /// Camera poses per frame, camera to world: TUM groundtruth.txt (`timestamp tx ty tz qx qy
     /// qz qw`, matched to each frame by nearest timestamp, the frame's time taken from its
@@ -151,20 +151,20 @@ impl PoseFlags {
     }
 }
 
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum DepthKindArg {
     Z,
     Ray,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum FilterArg {
     Mad,
     MeanBand,
     None,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
+#[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum FormatArg {
     Ply,
     Pcd,

@@ -2,7 +2,8 @@
 //! the loop of `run` and `detect` over a set ([`batch`]),
 //! the one output step of every subcommand that writes a frame ([`output`]), the progress bar
 //! of sequences ([`progress`]) and the mapping of library errors to one line that names the
-//! flags ([`errors`]).
+//! flags ([`errors`]); the shard a process is and the flags of a resumable run ([`shards`]),
+//! `run` by units ([`run_units`]) and the merge of a sharded run's manifests ([`merge`]).
 
 pub mod batch;
 pub mod demo;
@@ -14,9 +15,12 @@ pub mod flags;
 pub mod inspect;
 pub mod lift;
 pub mod map;
+pub mod merge;
 pub mod output;
 pub mod progress;
 pub mod run;
+pub mod run_units;
 pub mod serve;
+pub mod shards;
 pub mod synth;
 pub mod table;

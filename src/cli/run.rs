@@ -18,40 +18,50 @@ use seg3d_io::{FramePosition, timestamp_from_file_name};
 use super::batch::{self, ResultsFile};
 use super::flags::{DepthFlags, MaskFlags, ModelFlags, OutFlags, PoseFlags};
 use super::output::{prepare_out, process_frame};
+use super::shards::ShardFlags;
 use super::table::{print_table, print_timings};
 
 #[derive(Args)]
 pub struct RunArgs {
     /// Colour images (PNG/JPEG), each aligned with the depth image in the same position of
     /// --depth; several give one output folder each, named by the colour file.
-    #[arg(long, value_name = "FILE", num_args = 1.., required_unless_present_any = ["sequence", "associations"], conflicts_with_all = ["sequence", "associations"])]
-    color: Vec<PathBuf>,
+    #[arg(long, value_name = "FILE", num_args = 1.., required_unless_present_any = ["sequence", "associations", "sequences"], conflicts_with_all = ["sequence", "associations", "sequences"])]
+    pub(super) color: Vec<PathBuf>,
     /// Depth images: 16-bit PNG (with a depth scale), 32-bit float TIFF or .npy (metres).
-    #[arg(long, value_name = "FILE", num_args = 1.., required_unless_present_any = ["sequence", "associations"], conflicts_with_all = ["sequence", "associations"])]
-    depth: Vec<PathBuf>,
+    #[arg(long, value_name = "FILE", num_args = 1.., required_unless_present_any = ["sequence", "associations", "sequences"], conflicts_with_all = ["sequence", "associations", "sequences"])]
+    pub(super) depth: Vec<PathBuf>,
     /// A sequence folder with color/ (or rgb/) and depth/ subfolders, matched by sorted name.
-    #[arg(long, value_name = "DIR", conflicts_with = "associations")]
-    sequence: Option<PathBuf>,
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["associations", "sequences"])]
+    pub(super) sequence: Option<PathBuf>,
     /// A TUM associations file: lines `t_rgb rgb/x.png t_depth depth/y.png`.
-    #[arg(long, value_name = "FILE")]
-    associations: Option<PathBuf>,
-    /// Camera intrinsics: seg3d JSON, Open3D JSON or ROS camera_info YAML.
-    #[arg(long, value_name = "FILE")]
-    camera: PathBuf,
+    #[arg(long, value_name = "FILE", conflicts_with = "sequences")]
+    pub(super) associations: Option<PathBuf>,
+    /// Many sequences: a folder of sequence folders, or a text file listing them one a line
+    /// (relative to the file's folder; `#` starts a comment). Outputs go to
+    /// --out/<sequence>/<frame>/, each frame a unit of a sharded, resumable run (see
+    /// --shard-index, --resume and `seg3d merge`).
+    #[arg(long, value_name = "LIST|DIR", conflicts_with = "poses")]
+    pub(super) sequences: Option<PathBuf>,
+    /// Camera intrinsics: seg3d JSON, Open3D JSON or ROS camera_info YAML (with --sequences:
+    /// default each sequence's camera.json).
+    #[arg(long, value_name = "FILE", required_unless_present = "sequences")]
+    pub(super) camera: Option<PathBuf>,
     #[command(flatten)]
-    model: ModelFlags,
+    pub(super) model: ModelFlags,
     #[command(flatten)]
-    depth_flags: DepthFlags,
+    pub(super) depth_flags: DepthFlags,
     #[command(flatten)]
-    out: OutFlags,
+    pub(super) out: OutFlags,
     #[command(flatten)]
-    masks: MaskFlags,
+    pub(super) masks: MaskFlags,
     #[command(flatten)]
-    poses: PoseFlags,
+    pub(super) poses: PoseFlags,
+    #[command(flatten)]
+    pub(super) shards: ShardFlags,
 }
 
 /// The frames the arguments name.
-fn frame_list(a: &RunArgs) -> Result<Vec<FramePaths>> {
+pub(super) fn frame_list(a: &RunArgs) -> Result<Vec<FramePaths>> {
     match (&a.sequence, &a.associations) {
         (Some(dir), _) => inputs::sequence_dir(dir),
         (None, Some(file)) => inputs::associations(file),
@@ -72,17 +82,17 @@ fn frame_list(a: &RunArgs) -> Result<Vec<FramePaths>> {
 }
 
 /// One frame read, with its place in the sequence and the coordinate frames it is written in.
-struct ReadFrame {
-    frame: Frame,
-    position: FramePosition,
-    targets: Vec<CoordinateFrame>,
-    read_ms: f64,
+pub(super) struct ReadFrame {
+    pub(super) frame: Frame,
+    pub(super) position: FramePosition,
+    pub(super) targets: Vec<CoordinateFrame>,
+    pub(super) read_ms: f64,
 }
 
 /// What a run reads: the camera, the frames and where their poses come from.
-struct RunInputs {
+pub(super) struct RunInputs {
     camera: Camera,
-    frames: Vec<FramePaths>,
+    pub(super) frames: Vec<FramePaths>,
     sources: PoseSources,
     depth_scale: Option<f64>,
     by_association: bool,
@@ -92,8 +102,13 @@ struct RunInputs {
 
 impl RunInputs {
     fn of(a: &RunArgs) -> Result<RunInputs> {
-        let camera = inputs::read_camera(&a.camera)?;
+        let camera = inputs::read_camera(a.camera.as_deref().unwrap_or(std::path::Path::new("camera.json")))?;
         let frames = frame_list(a)?;
+        RunInputs::with(a, camera, frames)
+    }
+
+    /// The inputs of `frames` seen by `camera`, with the poses and depth flags of `a`.
+    pub(super) fn with(a: &RunArgs, camera: Camera, frames: Vec<FramePaths>) -> Result<RunInputs> {
         let single = a.sequence.is_none() && a.associations.is_none() && frames.len() == 1;
         let sources = a.poses.sources()?;
         let (depth_scale, by_association) = (a.depth_flags.depth_scale, a.associations.is_some());
@@ -102,7 +117,7 @@ impl RunInputs {
 
     /// Frame `index`: read, placed in time (the associations file's colour time, else the time
     /// in its colour file's name, as TUM names files) and given its coordinate frames.
-    fn read(&self, index: usize) -> Result<ReadFrame> {
+    pub(super) fn read(&self, index: usize) -> Result<ReadFrame> {
         let t0 = Instant::now();
         let fp = &self.frames[index];
         let frame = inputs::read_frame(&fp.color, &fp.depth, &self.camera, self.depth_scale)?;
@@ -119,6 +134,9 @@ impl RunInputs {
 }
 
 pub fn run(a: RunArgs) -> Result<u8> {
+    if let Some(shard) = super::run_units::wanted(&a)? {
+        return super::run_units::run_units(&a, shard);
+    }
     let lift_config = a.depth_flags.lift_config()?;
     let run = RunInputs::of(&a)?;
     // A single frame (and its pose) is read before the (slow) model load, so that a bad file
