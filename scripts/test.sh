@@ -4,6 +4,8 @@
 #
 #   mesa-vulkan-drivers libvulkan1  the wgpu tests on Mesa's software Vulkan (lavapipe)
 #   chromium                        the viewer test (crates/seg3d-viewer/tests/viewer_browser.rs)
+#   slurm-wlm munge                 the Slurm test (tests/cli_slurm.rs): a one-node cluster on the
+#                                   loopback, started by tests/slurm/cluster.sh as root
 #   python3 python3-venv            the server's client test (tests/cli_serve.rs) runs Triton's
 #                                   client, tritonclient[http] from PyPI, in a venv outside the
 #                                   clone: $SEG3D_CLIENT_VENV, by default ~/.cache/seg3d-client-venv
@@ -28,6 +30,11 @@ fi
 if [ -z "${SEG3D_CHROMIUM:-}" ] && ! command -v chromium chromium-browser google-chrome google-chrome-stable >/dev/null; then
   need+=(chromium)
 fi
+# The Slurm test starts its own one-node cluster (tests/slurm/cluster.sh).
+for b in slurmctld slurmd sbatch; do
+  command -v "$b" >/dev/null || { need+=(slurm-wlm); break; }
+done
+command -v munged >/dev/null || need+=(munge)
 
 # The client venv needs Python's venv module (Debian splits it into python3-venv).
 client_venv="${SEG3D_CLIENT_VENV:-$HOME/.cache/seg3d-client-venv}"
