@@ -8,16 +8,18 @@
 //! Needs root and Debian's slurm-wlm and munge (scripts/test.sh installs them); without them
 //! it fails and says what to run.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 #[path = "common/cli.rs"]
 mod cli;
+#[path = "common/shard_outputs.rs"]
+mod shard_outputs;
 
 use cli::{ok, s, seg3d, text};
-use serde_json::Value;
+use shard_outputs::{assert_same_outputs, count, files, records};
 
 fn repo(p: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
@@ -132,69 +134,6 @@ impl Drop for Cluster {
     }
 }
 
-/// Every file under `dir` but the manifests, by path relative to it.
-fn files(dir: &Path) -> BTreeSet<PathBuf> {
-    fn walk(root: &Path, dir: &Path, out: &mut BTreeSet<PathBuf>) {
-        for e in std::fs::read_dir(dir).unwrap().flatten() {
-            let p = e.path();
-            let rel = p.strip_prefix(root).unwrap().to_path_buf();
-            if rel == Path::new("manifest") || rel == Path::new("manifest.jsonl") {
-                continue;
-            }
-            if p.is_dir() {
-                walk(root, &p, out);
-            } else {
-                out.insert(rel);
-            }
-        }
-    }
-    let mut out = BTreeSet::new();
-    walk(dir, dir, &mut out);
-    out
-}
-
-/// `sharded` holds exactly the files of `reference`, byte for byte (report.json without its
-/// `timings_ms`).
-fn assert_same_outputs(reference: &Path, sharded: &Path) {
-    let (want, got) = (files(reference), files(sharded));
-    assert_eq!(got, want, "the shards' files differ from the unsharded run's");
-    assert!(want.len() > 20 * 8, "{} files", want.len());
-    for rel in &want {
-        let (a, b) = (std::fs::read(reference.join(rel)).unwrap(), std::fs::read(sharded.join(rel)).unwrap());
-        if rel.file_name().unwrap() == "report.json" {
-            let strip = |bytes: &[u8]| {
-                let mut v: Value = serde_json::from_slice(bytes).unwrap();
-                v.as_object_mut().unwrap().remove("timings_ms").expect("report.json has timings_ms");
-                v
-            };
-            assert_eq!(strip(&a), strip(&b), "{} differs", rel.display());
-        } else {
-            assert!(a == b, "{} differs between the unsharded and the sharded run", rel.display());
-        }
-    }
-}
-
-/// Every record of every shard manifest in `out`.
-fn records(out: &Path) -> Vec<Value> {
-    let mut all = Vec::new();
-    for e in std::fs::read_dir(out.join("manifest")).unwrap().flatten() {
-        if e.path().extension().is_some_and(|x| x == "jsonl") {
-            let text = std::fs::read_to_string(e.path()).unwrap();
-            all.extend(text.lines().filter_map(|l| serde_json::from_str::<Value>(l).ok()));
-        }
-    }
-    all
-}
-
-/// The count of each unit's records with `status`.
-fn count(records: &[Value], status: &str) -> BTreeMap<String, usize> {
-    let mut c = BTreeMap::new();
-    for r in records.iter().filter(|r| r["status"] == status) {
-        *c.entry(r["unit"].as_str().unwrap().to_string()).or_default() += 1;
-    }
-    c
-}
-
 #[test]
 fn a_slurm_array_equals_an_unsharded_run_and_a_cancelled_task_resumes() {
     let t0 = Instant::now();
@@ -218,7 +157,7 @@ fn a_slurm_array_equals_an_unsharded_run_and_a_cancelled_task_resumes() {
     let states = cluster.states(&job);
     let done = ("COMPLETED".to_string(), "0:0".to_string());
     assert!(states.len() == 4 && states.values().all(|s| *s == done), "{states:?}\n{}", cluster.diagnose(&logs));
-    assert_same_outputs(&reference, &out);
+    assert_same_outputs(&reference, &out, 20 * 8);
     let o = seg3d(&["merge", &s(&out)]);
     ok(&o);
     assert!(String::from_utf8_lossy(&o.stdout).contains("20 of 20 units done"), "{}", text(&o));
@@ -255,7 +194,7 @@ fn a_slurm_array_equals_an_unsharded_run_and_a_cancelled_task_resumes() {
     cluster.wait(&job, &logs);
     let states = cluster.states(&job);
     assert!(states.len() == 2 && states.values().all(|s| *s == done), "{states:?}\n{}", cluster.diagnose(&logs));
-    assert_same_outputs(&reference, &out);
+    assert_same_outputs(&reference, &out, 20 * 8);
     let all = records(&out);
     let written = count(&all, "done");
     assert_eq!(written.len(), 20, "every unit written: {written:?}");

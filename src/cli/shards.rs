@@ -60,7 +60,7 @@ impl ShardFlags {
                     " and use the task ids 0..N-1 as shard indices"
                 ]));
             }
-            return Shard::new(id - min, span).map(Some);
+            return in_range(Shard::new(id - min, span), "SLURM_ARRAY_TASK_ID less SLURM_ARRAY_TASK_MIN").map(Some);
         }
         if let Some(index) = var("JOB_COMPLETION_INDEX") {
             let index = env_number("JOB_COMPLETION_INDEX", &index)?;

@@ -96,16 +96,16 @@ pub fn settle_plan(out: &Path, plan: &Plan, force: bool) -> Result<()> {
         let old = read_plan(out)?;
         let mut differs = Vec::new();
         if old.command != plan.command {
-            differs.push(format!("the command ({} then {})", old.command, plan.command));
+            differs.push(format!("command ({} there, {} here)", old.command, plan.command));
         }
         if old.model != plan.model {
-            differs.push("the model".to_string());
+            differs.push("model".to_string());
         }
         if old.options != plan.options {
-            differs.push("the options".to_string());
+            differs.push("options".to_string());
         }
         if old.units != plan.units {
-            differs.push(format!("the units ({} then {})", old.units.len(), plan.units.len()));
+            differs.push(format!("units ({} there, {} here)", old.units.len(), plan.units.len()));
         }
         if differs.is_empty() {
             return Ok(());
@@ -113,7 +113,7 @@ pub fn settle_plan(out: &Path, plan: &Plan, force: bool) -> Result<()> {
         return Err(Error::invalid_option(message![
             OptionField::Out,
             format!(
-                " {} holds another run ({} differ from {}); give this run its own ",
+                " {} holds another run (other {} in {}); give this run its own ",
                 out.display(),
                 differs.join(", "),
                 path.display()
@@ -338,7 +338,7 @@ mod tests {
         settle_plan(out.path(), &plan, false).unwrap();
         let other = Plan { options: "p".into(), ..plan.clone() };
         let e = settle_plan(out.path(), &other, false).unwrap_err().to_string();
-        assert!(e.contains("holds another run (the options differ"), "{e}");
+        assert!(e.contains("holds another run (other options in"), "{e}");
         let digests = Digests { input: "i".into(), model: "m".into(), options: "o".into() };
         let a = UnitDir::new(out.path(), "a");
         a.begin().unwrap();

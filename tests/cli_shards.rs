@@ -1,0 +1,180 @@
+//! `seg3d run --sequences` sharded by hand, and `seg3d merge`: three shards make exactly the
+//! files of one unsharded run; `--resume` skips what is done and redoes a partial frame; a
+//! re-run with other options or another model is refused; a merge names what is missing or
+//! failed, with its exit code; bad flags, variables and list files are refused by name.
+//! tests/cli_slurm.rs runs the same through a real Slurm.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+#[path = "common/cli.rs"]
+mod cli;
+#[path = "common/shard_outputs.rs"]
+mod shard_outputs;
+
+use cli::{fails_with, ok, s, seg3d, text};
+use shard_outputs::{assert_same_outputs, count, records};
+
+fn repo(p: &str) -> String {
+    s(&Path::new(env!("CARGO_MANIFEST_DIR")).join(p))
+}
+
+/// Three synthetic sequences of two 320x240 frames: six units.
+fn sequences(dir: &Path) -> PathBuf {
+    let seqs = dir.join("seqs");
+    let args = ["synth", "--sequence", "orbit", "--frames", "2", "--size", "320x240", "--seed", "5", "--count", "3"];
+    ok(&seg3d(&[&args[..], &["--out", &s(&seqs)]].concat()));
+    seqs
+}
+
+/// `seg3d run --sequences seqs --out out` with the shipped Mask R-CNN and `more` flags.
+fn run(seqs: &Path, out: &Path, more: &[&str]) -> std::process::Output {
+    let weights = repo("models/tv_synth_r18n.safetensors");
+    seg3d(&[&["run", "--sequences", &s(seqs), "--weights", &weights, "--out", &s(out)][..], more].concat())
+}
+
+fn run_args(seqs: &Path, out: &Path, more: &[&str]) -> Vec<String> {
+    let weights = repo("models/tv_synth_r18n.safetensors");
+    let base = ["run", "--sequences", &s(seqs), "--weights", &weights, "--out", &s(out)].map(String::from);
+    base.into_iter().chain(more.iter().map(|m| m.to_string())).collect()
+}
+
+fn merge(out: &Path) -> (Option<i32>, String) {
+    let o = seg3d(&["merge", &s(out)]);
+    (o.status.code(), text(&o))
+}
+
+#[test]
+fn shards_make_the_unsharded_run_and_resume_redoes_only_what_is_missing() {
+    let dir = tempfile::tempdir().unwrap();
+    let seqs = sequences(dir.path());
+    let reference = dir.path().join("reference");
+    ok(&run(&seqs, &reference, &[]));
+    let out = dir.path().join("sharded");
+    for i in ["0", "1", "2"] {
+        let o = run(&seqs, &out, &["--shard-index", i, "--shard-count", "3"]);
+        ok(&o);
+        assert!(text(&o).contains(&format!("shard {i} of 3: units")), "{}", text(&o));
+    }
+    assert_same_outputs(&reference, &out, 6 * 8);
+    let (code, t) = merge(&out);
+    assert_eq!(code, Some(0), "{t}");
+    assert!(t.contains("6 of 6 units done (6 frames"), "{t}");
+    assert_eq!(std::fs::read_to_string(out.join("manifest.jsonl")).unwrap().lines().count(), 6);
+
+    // A done shard again: refused without --resume, skipped with it.
+    let again = run_args(&seqs, &out, &["--shard-index", "1", "--shard-count", "3"]);
+    let again: Vec<&str> = again.iter().map(String::as_str).collect();
+    fails_with(&again, 2, "sequence_0001/000000 is already done; pass --resume to skip finished units");
+    let o = run(&seqs, &out, &["--shard-index", "1", "--shard-count", "3", "--resume"]);
+    ok(&o);
+    assert!(text(&o).contains("(0 to do, 2 done before)"), "{}", text(&o));
+    assert!(!text(&o).contains("loaded"), "nothing to do loads no model:\n{}", text(&o));
+
+    // A unit lost and one interrupted mid-write: merge says so; --resume redoes exactly them.
+    std::fs::remove_dir_all(out.join("sequence_0000/000001")).unwrap();
+    std::fs::rename(out.join("sequence_0002/000000"), out.join("sequence_0002/.000000.partial")).unwrap();
+    std::fs::remove_file(out.join("sequence_0002/.000000.partial/done.json")).unwrap();
+    let (code, t) = merge(&out);
+    assert_eq!(code, Some(6), "{t}");
+    assert!(t.contains("4 of 6 units done") && t.contains("2 missing"), "{t}");
+    assert!(t.contains("missing: sequence_0000/000001\nmissing: sequence_0002/000000"), "{t}");
+    let o = run(&seqs, &out, &["--resume"]);
+    ok(&o);
+    assert!(text(&o).contains("(2 to do, 4 done before)"), "{}", text(&o));
+    assert_same_outputs(&reference, &out, 6 * 8);
+    assert!(!out.join("sequence_0002/.000000.partial").exists());
+    let done = count(&records(&out), "done");
+    assert_eq!(done.get("sequence_0000/000001"), Some(&2), "{done:?}");
+    assert_eq!(done.get("sequence_0001/000000"), Some(&1), "{done:?}");
+    assert_eq!(merge(&out).0, Some(0));
+
+    // Other options or another model never mix into this run.
+    let other = run_args(&seqs, &out, &["--resume", "--score-thresh", "0.9"]);
+    let other: Vec<&str> = other.iter().map(String::as_str).collect();
+    fails_with(&other, 2, "holds another run (other options in");
+    let d2 = repo("models/d2_synth_prn_r18n.safetensors");
+    let model = ["run", "--sequences", &s(&seqs), "--weights", &d2, "--out", &s(&out), "--resume"];
+    fails_with(&model, 2, "holds another run (other model in");
+}
+
+#[test]
+fn a_failed_frame_is_in_the_manifest_as_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let seqs = sequences(dir.path());
+    std::fs::write(seqs.join("sequence_0001/depth/000001.png"), b"not a png").unwrap();
+    let out = dir.path().join("out");
+    let o = run(&seqs, &out, &[]);
+    assert_eq!(o.status.code(), Some(5), "{}", text(&o));
+    let (code, t) = merge(&out);
+    assert_eq!(code, Some(2), "{t}");
+    assert!(t.contains("5 of 6 units done") && t.contains("1 failed"), "{t}");
+    assert!(t.contains("failed (bad input, shard 0 of 1): sequence_0001/000001:"), "{t}");
+    assert!(!out.join("sequence_0001/.000001.partial").exists() && !out.join("sequence_0001/000001").exists());
+}
+
+#[test]
+fn bad_shards_lists_and_manifests_are_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let seqs = sequences(dir.path());
+    let out = s(&dir.path().join("out"));
+    let w = repo("models/tv_synth_r18n.safetensors");
+    let base = ["run", "--sequences", &s(&seqs), "--weights", &w, "--out", &out];
+    fails_with(
+        &[&base[..], &["--shard-index", "3", "--shard-count", "3"]].concat(),
+        2,
+        "--shard-index 3 is not below --shard-count 3",
+    );
+    fails_with(&[&base[..], &["--shard-count", "2"]].concat(), 2, "--shard-count needs --shard-index");
+    fails_with(&[&base[..], &["--shard-index", "1"]].concat(), 2, "--shard-count");
+    fails_with(&[&base[..], &["--results", "coco"]].concat(), 2, "--results writes one file for a whole run");
+    let frame = repo("data/sample/color.png");
+    let one = ["run", "--color", &frame, "--depth", &frame, "--camera", &frame, "--weights", &w, "--out", &out];
+    fails_with(&[&one[..], &["--resume"]].concat(), 2, "split a set of frames; give --sequences");
+
+    let list = dir.path().join("list.txt");
+    std::fs::write(&list, "seqs/sequence_0000\nseqs/nope\n").unwrap();
+    let listed = ["run", "--sequences", &s(&list), "--weights", &w, "--out", &out];
+    fails_with(&listed, 2, "list.txt line 2:");
+    fails_with(
+        &["run", "--sequences", &s(&seqs.join("sequence_0000")), "--weights", &w, "--out", &out],
+        2,
+        "is one sequence",
+    );
+
+    // The scheduler's variables.
+    let env_run = |vars: &[(&str, &str)]| {
+        let mut c = Command::new(cli::bin());
+        c.args(base).env("XDG_RUNTIME_DIR", "/tmp/seg3d-xdg");
+        for (k, v) in vars {
+            c.env(k, v);
+        }
+        c.output().unwrap()
+    };
+    let o = env_run(&[("JOB_COMPLETION_INDEX", "1")]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("a Kubernetes Indexed Job) but the shard count is not; pass --shard-count"),
+        "{}",
+        text(&o)
+    );
+    let gaps = [
+        ("SLURM_ARRAY_TASK_ID", "4"),
+        ("SLURM_ARRAY_TASK_MIN", "0"),
+        ("SLURM_ARRAY_TASK_MAX", "6"),
+        ("SLURM_ARRAY_TASK_COUNT", "3"),
+    ];
+    let o = env_run(&gaps);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("the Slurm array is not one range of ids (3 tasks from 0 to 6)"), "{}", text(&o));
+    let o = env_run(&[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_MIN", "0"), ("SLURM_ARRAY_TASK_MAX", "2")]);
+    ok(&o);
+    assert!(text(&o).contains("shard 1 of 3: units 2..4 of 6"), "{}", text(&o));
+
+    // merge of a folder that is no sharded run, and of a damaged manifest.
+    fails_with(&["merge", &s(dir.path())], 2, "plan.json");
+    let manifest = dir.path().join("out/manifest/shard-0001-of-0003.jsonl");
+    let kept = std::fs::read_to_string(&manifest).unwrap();
+    std::fs::write(&manifest, format!("garbage\n{kept}")).unwrap();
+    fails_with(&["merge", &out], 2, "shard-0001-of-0003.jsonl line 1: not a manifest record");
+}
