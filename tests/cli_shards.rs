@@ -1,7 +1,8 @@
 //! `seg3d run --sequences` sharded by hand, and `seg3d merge`: three shards make exactly the
 //! files of one unsharded run; `--resume` skips what is done and redoes a partial frame; a
 //! re-run with other options or another model is refused; a merge names what is missing or
-//! failed, with its exit code; bad flags, variables and list files are refused by name.
+//! failed, with its exit code; bad flags, variables and list files are refused by name. `seg3d
+//! map --sequences` shards whole sequences the same way.
 //! tests/cli_slurm.rs runs the same through a real Slurm.
 
 use std::path::{Path, PathBuf};
@@ -177,4 +178,39 @@ fn bad_shards_lists_and_manifests_are_refused_by_name() {
     let kept = std::fs::read_to_string(&manifest).unwrap();
     std::fs::write(&manifest, format!("garbage\n{kept}")).unwrap();
     fails_with(&["merge", &out], 2, "shard-0001-of-0003.jsonl line 1: not a manifest record");
+}
+
+#[test]
+fn map_shards_whole_sequences() {
+    let dir = tempfile::tempdir().unwrap();
+    let seqs = sequences(dir.path());
+    let map = |out: &Path, more: &[&str]| {
+        let names = "ball,bottle,book,cup,box";
+        let base = ["map", "--sequences", &s(&seqs), "--labels", "labels", "--class-names", names, "--min-views", "1"];
+        seg3d(&[&base[..], &["--out", &s(out)], more].concat())
+    };
+    let reference = dir.path().join("reference");
+    ok(&map(&reference, &[]));
+    let out = dir.path().join("sharded");
+    for i in ["0", "1"] {
+        let o = map(&out, &["--shard-index", i, "--shard-count", "2"]);
+        ok(&o);
+        assert!(text(&o).contains(&format!("shard {i} of 2: sequences")), "{}", text(&o));
+    }
+    assert!(out.join("sequence_0002/objects.json").is_file() && out.join("sequence_0002/done.json").is_file());
+    assert_same_outputs(&reference, &out, 3 * 8);
+    let (code, t) = merge(&out);
+    assert_eq!(code, Some(0), "{t}");
+    assert!(t.contains("3 of 3 units done (6 frames"), "{t}");
+    std::fs::remove_dir_all(out.join("sequence_0001")).unwrap();
+    let o = map(&out, &["--resume"]);
+    ok(&o);
+    assert!(text(&o).contains("(1 to do, 2 done before)"), "{}", text(&o));
+    assert_same_outputs(&reference, &out, 3 * 8);
+    let one = ["map", "--sequence", &s(&seqs.join("sequence_0000")), "--camera", "c", "--poses", "p", "--labels", "l"];
+    fails_with(
+        &[&one[..], &["--out", &s(&dir.path().join("x")), "--resume"]].concat(),
+        2,
+        "a map shards whole sequences",
+    );
 }

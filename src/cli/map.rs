@@ -6,30 +6,39 @@ use std::time::Instant;
 use clap::Args;
 use seg3d::categories::Categories;
 use seg3d::coordinate_frames::PoseSources;
+use seg3d::error::OptionField;
 use seg3d::inputs::{self, FramePaths};
 use seg3d::map_options::MapOptions;
 use seg3d::mapping::{MaskSource, SequenceMapper};
-use seg3d::{Error, Pipeline, Result};
+use seg3d::{Error, Pipeline, Result, message};
 use seg3d_io::{FramePosition, timestamp_from_file_name};
 use seg3d_map::MapConfig;
 
 use super::flags::{DepthFlags, DetectorFlags, ModelFlags, OutFlags};
 use super::progress::Progress;
+use super::shards::ShardFlags;
 
-#[derive(Args)]
+#[derive(Args, Debug)]
 pub struct MapArgs {
     /// A sequence folder with color/ (or rgb/) and depth/ subfolders, matched by sorted name.
-    #[arg(long, value_name = "DIR", required_unless_present = "associations", conflicts_with = "associations")]
+    #[arg(long, value_name = "DIR", required_unless_present_any = ["associations", "sequences"], conflicts_with_all = ["associations", "sequences"])]
     sequence: Option<PathBuf>,
     /// A TUM associations file: lines `t_rgb rgb/x.png t_depth depth/y.png`.
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", conflicts_with = "sequences")]
     associations: Option<PathBuf>,
-    /// Camera intrinsics: seg3d JSON, Open3D JSON or ROS camera_info YAML.
-    #[arg(long, value_name = "FILE")]
-    camera: PathBuf,
+    /// Many sequences, one map each: a folder of sequence folders or a text file listing them
+    /// one a line. Each sequence is a unit of a sharded, resumable run (--shard-index,
+    /// --resume, `seg3d merge`), mapped into --out/<sequence>/ with its own camera.json and
+    /// poses (poses.txt, groundtruth.txt or trajectory.log, the first found).
+    #[arg(long, value_name = "LIST|DIR", conflicts_with_all = ["poses", "ground_truth"])]
+    sequences: Option<PathBuf>,
+    /// Camera intrinsics: seg3d JSON, Open3D JSON or ROS camera_info YAML (with --sequences:
+    /// default each sequence's camera.json).
+    #[arg(long, value_name = "FILE", required_unless_present = "sequences")]
+    camera: Option<PathBuf>,
     /// Camera-to-world poses: TUM groundtruth.txt (matched by time) or Open3D trajectory.log.
-    #[arg(long, value_name = "FILE")]
-    poses: PathBuf,
+    #[arg(long, value_name = "FILE", required_unless_present = "sequences")]
+    poses: Option<PathBuf>,
     /// Largest time difference, seconds, between a frame and its TUM pose.
     #[arg(long, value_name = "S", default_value_t = seg3d_io::DEFAULT_MAX_TIME_DIFFERENCE_S)]
     max_time_difference_s: f64,
@@ -42,7 +51,8 @@ pub struct MapArgs {
     #[arg(long, value_name = "a,b", value_delimiter = ',')]
     classes: Option<Vec<String>>,
     /// Instead of a model, a folder of label images named as the colour files (16-bit PNG, 0
-    /// background, value v object v), e.g. a `seg3d synth --sequence` folder's labels/.
+    /// background, value v object v), e.g. a `seg3d synth --sequence` folder's labels/ (with
+    /// --sequences: that subfolder's name in each sequence).
     #[arg(long, value_name = "DIR")]
     labels: Option<PathBuf>,
     /// With --labels: class names by label value, comma-separated (value 1 first).
@@ -79,6 +89,8 @@ pub struct MapArgs {
     depth_flags: DepthFlags,
     #[command(flatten)]
     out: OutFlags,
+    #[command(flatten)]
+    shards: ShardFlags,
 }
 
 impl MapArgs {
@@ -105,27 +117,143 @@ impl MapArgs {
     }
 }
 
+/// One sequence to map: its frames, camera, poses and label images (with --labels).
+pub(super) struct MapInput {
+    pub(super) frames: Vec<FramePaths>,
+    pub(super) camera: PathBuf,
+    pub(super) poses: PathBuf,
+    pub(super) labels: Option<PathBuf>,
+}
+
 pub fn map(a: MapArgs) -> Result<u8> {
+    if a.sequences.is_some() {
+        return super::map_units::map_units(&a);
+    }
+    if a.shards.asked() {
+        return Err(Error::invalid_option(message![
+            "a map shards whole sequences: give ",
+            OptionField::Sequences,
+            " with ",
+            OptionField::ShardIndex,
+            " or ",
+            OptionField::Resume
+        ]));
+    }
+    a.config().validate()?;
+    let input = MapInput {
+        frames: a.frames()?,
+        camera: a.camera.clone().expect("clap requires --camera without --sequences"),
+        poses: a.poses.clone().expect("clap requires --poses without --sequences"),
+        labels: a.labels.clone(),
+    };
+    // The camera and the poses are read before the (slow) model load, so that a bad file fails
+    // fast.
+    inputs::read_camera(&input.camera)?;
+    PoseSources::load(Some(&input.poses), None, a.max_time_difference_s)?;
+    seg3d::outputs::check_output_dir(&a.out.out, a.out.force)?;
+    let pipeline = a.pipeline()?;
+    let summary = map_sequence(&a, pipeline.as_ref(), &input, &a.out.out, a.out.force)?;
+    println!("wrote the map of {} frames to {}", summary.frames, a.out.out.display());
+    Ok(super::exit_codes::EXIT_OK)
+}
+
+impl MapArgs {
+    /// The sequences of --sequences.
+    pub(super) fn sequence_list(&self) -> Result<Vec<PathBuf>> {
+        seg3d::sharding::sequence_list(self.sequences.as_deref().expect("only with --sequences"))
+    }
+
+    /// The shard these flags and the environment give.
+    pub(super) fn shard(&self) -> Result<Option<seg3d::sharding::Shard>> {
+        self.shards.shard(|name| std::env::var(name).ok())
+    }
+
+    /// Whether --resume and --force were given.
+    pub(super) fn resume_force(&self) -> (bool, bool) {
+        (self.shards.resume, self.out.force)
+    }
+
+    /// The output folder.
+    pub(super) fn out(&self) -> &std::path::Path {
+        &self.out.out
+    }
+
+    /// The weights file, when a model detects.
+    pub(super) fn weights(&self) -> Option<&std::path::Path> {
+        self.weights.as_deref()
+    }
+
+    /// Sequence `dir` as one map's input: its frames, its camera.json (or --camera), its poses
+    /// file and its --labels subfolder.
+    pub(super) fn input_of(&self, dir: &std::path::Path) -> Result<MapInput> {
+        let poses =
+            ["poses.txt", "groundtruth.txt", "trajectory.log"].iter().map(|f| dir.join(f)).find(|p| p.is_file());
+        let poses = poses.ok_or_else(|| {
+            Error::input(format!(
+                "sequence {} has no poses.txt, groundtruth.txt or trajectory.log; a map needs the camera's poses",
+                dir.display()
+            ))
+        })?;
+        Ok(MapInput {
+            frames: inputs::sequence_dir(dir)?,
+            camera: self.camera.clone().unwrap_or_else(|| dir.join("camera.json")),
+            poses,
+            labels: self.labels.as_ref().map(|l| dir.join(l)),
+        })
+    }
+
+    /// What in these flags changes the outputs, as one string: everything but the inputs,
+    /// --out, --force and the shard flags.
+    pub(super) fn options_text(&self) -> String {
+        format!(
+            "detector {:?}; classes {:?}; labels {:?}; class_names {:?}; config {:?}; depth {:?}; format {:?}; ascii {}; \
+             max_time_difference_s {}",
+            self.detector,
+            self.classes,
+            self.labels,
+            self.class_names,
+            self.config(),
+            self.depth_flags,
+            self.out.format,
+            self.out.ascii,
+            self.max_time_difference_s
+        )
+    }
+
+    /// The detector, loaded, unless --labels gives the masks.
+    pub(super) fn pipeline(&self) -> Result<Option<Pipeline>> {
+        let lift = self.depth_flags.lift_config()?;
+        Ok(match &self.weights {
+            Some(w) => {
+                let flags = ModelFlags {
+                    weights: w.clone(),
+                    detector: self.detector.clone(),
+                    classes: self.classes.clone(),
+                    max_detections: None,
+                };
+                Some(Pipeline::new(flags.load()?, lift)?.with_classes(self.classes.clone()))
+            }
+            None => None,
+        })
+    }
+}
+
+/// Maps `input` into `out` (made, or with `force` cleared of a map's files) with `pipeline`
+/// or the input's label images; prints the objects and the score.
+pub(super) fn map_sequence(
+    a: &MapArgs,
+    pipeline: Option<&Pipeline>,
+    input: &MapInput,
+    out: &std::path::Path,
+    force: bool,
+) -> Result<seg3d::map_outputs::MapSummary> {
     let config = a.config();
     config.validate()?;
     let lift = a.depth_flags.lift_config()?;
-    let camera = inputs::read_camera(&a.camera)?;
-    let frames = a.frames()?;
-    let poses = PoseSources::load(Some(&a.poses), None, a.max_time_difference_s)?;
-    seg3d::outputs::check_output_dir(&a.out.out, a.out.force)?;
-    let pipeline = match &a.weights {
-        Some(w) => {
-            let flags = ModelFlags {
-                weights: w.clone(),
-                detector: a.detector.clone(),
-                classes: a.classes.clone(),
-                max_detections: None,
-            };
-            Some(Pipeline::new(flags.load()?, lift.clone())?.with_classes(a.classes.clone()))
-        }
-        None => None,
-    };
-    let (source, categories) = match (&pipeline, &a.labels) {
+    let camera = inputs::read_camera(&input.camera)?;
+    let frames = &input.frames;
+    let poses = PoseSources::load(Some(&input.poses), None, a.max_time_difference_s)?;
+    let (source, categories) = match (pipeline, &input.labels) {
         (Some(p), _) => (MaskSource::Model(p), Categories::of_model(p.model().config())),
         (None, Some(dir)) => {
             let names = a.class_names.clone().unwrap_or_default();
@@ -134,7 +262,7 @@ pub fn map(a: MapArgs) -> Result<u8> {
         }
         (None, None) => return Err(Error::invalid_option("give --weights FILE or --labels DIR")),
     };
-    let options = MapOptions { out: a.out.out.clone(), force: a.out.force, config, lift, cloud: a.out.cloud_options() };
+    let options = MapOptions { out: out.to_path_buf(), force, config, lift, cloud: a.out.cloud_options() };
     let mut mapper = SequenceMapper::new(source, options, categories)?;
     if let Some(dir) = &a.ground_truth {
         mapper = mapper.with_ground_truth(dir)?;
@@ -155,8 +283,7 @@ pub fn map(a: MapArgs) -> Result<u8> {
     if let Some(score) = &score {
         print_score(score);
     }
-    println!("wrote the map of {} frames to {}", summary.frames, a.out.out.display());
-    Ok(super::exit_codes::EXIT_OK)
+    Ok(summary)
 }
 
 fn print_objects(s: &seg3d::map_outputs::MapSummary) {

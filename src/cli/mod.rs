@@ -3,7 +3,7 @@
 //! the one output step of every subcommand that writes a frame ([`output`]), the progress bar
 //! of sequences ([`progress`]) and the mapping of library errors to one line that names the
 //! flags ([`errors`]); the shard a process is and the flags of a resumable run ([`shards`]),
-//! `run` by units ([`run_units`]) and the merge of a sharded run's manifests ([`merge`]).
+//! `run` and `map` by units ([`run_units`], [`map_units`]) and the merge of a sharded run's manifests ([`merge`]).
 
 pub mod batch;
 pub mod demo;
@@ -15,6 +15,7 @@ pub mod flags;
 pub mod inspect;
 pub mod lift;
 pub mod map;
+pub mod map_units;
 pub mod merge;
 pub mod output;
 pub mod progress;

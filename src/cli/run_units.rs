@@ -116,7 +116,7 @@ fn units(a: &RunArgs) -> Result<(Vec<Input>, Vec<Unit>)> {
 }
 
 /// SHA-256 of a file's bytes, read in blocks.
-fn file_digest(path: &Path) -> Result<String> {
+pub(super) fn file_digest(path: &Path) -> Result<String> {
     let mut f = std::fs::File::open(path).map_err(|e| Error::input(format!("cannot read {}: {e}", path.display())))?;
     let mut bytes = Vec::new();
     f.read_to_end(&mut bytes).map_err(|e| Error::input(format!("cannot read {}: {e}", path.display())))?;

@@ -29,21 +29,44 @@ pub fn files(dir: &Path) -> BTreeSet<PathBuf> {
     out
 }
 
-/// `sharded` holds exactly the files of `reference`, byte for byte, but report.json's
-/// `timings_ms` (the one field that measures time); at least `min_files` of them.
+/// `value` without its timings: the objects `timings_ms` and `median_timings_ms` (the only
+/// fields that measure time) removed wherever they are.
+fn without_timings(value: &mut Value) {
+    match value {
+        Value::Object(m) => {
+            m.remove("timings_ms");
+            m.remove("median_timings_ms");
+            m.values_mut().for_each(without_timings);
+        }
+        Value::Array(a) => a.iter_mut().for_each(without_timings),
+        _ => {}
+    }
+}
+
+/// The JSON values of a .json or .jsonl file's bytes, without their timings.
+fn json_values(bytes: &[u8]) -> Vec<Value> {
+    let text = std::str::from_utf8(bytes).unwrap();
+    let mut values: Vec<Value> = match serde_json::from_str(text) {
+        Ok(v) => vec![v],
+        Err(_) => text.lines().map(|l| serde_json::from_str(l).unwrap()).collect(),
+    };
+    values.iter_mut().for_each(without_timings);
+    values
+}
+
+/// `sharded` holds exactly the files of `reference`, byte for byte, but for the timings of
+/// the JSON files (report.json's `timings_ms`, a map's `frames.jsonl` and `objects.json`
+/// timings: the only fields that measure time, compared as JSON without them); at least
+/// `min_files` of them.
 pub fn assert_same_outputs(reference: &Path, sharded: &Path, min_files: usize) {
     let (want, got) = (files(reference), files(sharded));
     assert_eq!(got, want, "the shards' files differ from the unsharded run's");
     assert!(want.len() >= min_files, "{} files", want.len());
     for rel in &want {
         let (a, b) = (std::fs::read(reference.join(rel)).unwrap(), std::fs::read(sharded.join(rel)).unwrap());
-        if rel.file_name().unwrap() == "report.json" {
-            let strip = |bytes: &[u8]| {
-                let mut v: Value = serde_json::from_slice(bytes).unwrap();
-                v.as_object_mut().unwrap().remove("timings_ms").expect("report.json has timings_ms");
-                v
-            };
-            assert_eq!(strip(&a), strip(&b), "{} differs", rel.display());
+        let name = rel.file_name().unwrap().to_string_lossy();
+        if matches!(&*name, "report.json" | "frames.jsonl" | "objects.json") {
+            assert_eq!(json_values(&a), json_values(&b), "{} differs", rel.display());
         } else {
             assert!(a == b, "{} differs between the unsharded and the sharded run", rel.display());
         }

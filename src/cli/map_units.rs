@@ -1,0 +1,153 @@
+//! `seg3d map --sequences` by units: every sequence is a unit, mapped whole into
+//! --out/<sequence>/ (written under a temporary name, then renamed, with a done marker), its
+//! line in the shard's manifest. A shard does its block of the sorted sequences; --resume
+//! skips the done ones; `seg3d merge` says what is missing.
+
+use std::time::Instant;
+
+use seg3d::error::OptionField;
+use seg3d::manifest::{self, ManifestWriter, Plan, UnitRecord, UnitStatus, Versions};
+use seg3d::outputs;
+use seg3d::sharding::Shard;
+use seg3d::unit_outputs::{Digests, UnitDir};
+use seg3d::{Error, Result, message};
+use seg3d_model::sha256_hex;
+
+use super::errors::describe;
+use super::exit_codes::{EXIT_INPUT, EXIT_OK, EXIT_SOME_FRAMES_FAILED, exit_code};
+use super::map::{MapArgs, MapInput, map_sequence};
+use super::run_units::file_digest;
+
+/// The digest of everything a map of `input` reads.
+fn input_digest(input: &MapInput) -> Result<String> {
+    let mut all = file_digest(&input.camera)? + &file_digest(&input.poses)?;
+    for f in &input.frames {
+        all += &file_digest(&f.color)?;
+        all += &file_digest(&f.depth)?;
+        if let Some(labels) = &input.labels {
+            let name = f.color.file_stem().unwrap_or_default().to_string_lossy().into_owned() + ".png";
+            all += &file_digest(&labels.join(name))?;
+        }
+    }
+    Ok(sha256_hex(all.as_bytes()))
+}
+
+pub fn map_units(a: &MapArgs) -> Result<u8> {
+    let shard = a.shard()?.unwrap_or(Shard::WHOLE);
+    let (resume, force) = a.resume_force();
+    let out = a.out();
+    let mut units = Vec::new();
+    let mut names = std::collections::BTreeMap::new();
+    for dir in a.sequence_list()? {
+        let name = outputs::file_safe_keep_case(&dir.file_name().unwrap_or_default().to_string_lossy());
+        if let Some(other) = names.insert(name.clone(), dir.clone()) {
+            return Err(Error::input(message![
+                OptionField::Sequences,
+                format!(
+                    " names two sequences that would both write --out/{name}/: {} and {}; rename one",
+                    other.display(),
+                    dir.display()
+                )
+            ]));
+        }
+        units.push((name, dir));
+    }
+    let model_digest = match a.weights() {
+        Some(w) => file_digest(w)?,
+        None => "labels".to_string(),
+    };
+    let options_digest = sha256_hex(a.options_text().as_bytes());
+    let plan = Plan {
+        command: "map".into(),
+        model: model_digest.clone(),
+        options: options_digest.clone(),
+        units: units.iter().map(|u| u.0.clone()).collect(),
+    };
+    manifest::settle_plan(out, &plan, force)?;
+    let mine = &units[shard.range(units.len())];
+    let mut work = Vec::with_capacity(mine.len());
+    for (name, dir) in mine {
+        let input = a.input_of(dir)?;
+        let digests =
+            Digests { input: input_digest(&input)?, model: model_digest.clone(), options: options_digest.clone() };
+        let unit = UnitDir::new(out, name);
+        let needed = unit.needs_work(&digests, resume, force)?;
+        work.push((name, input, unit, digests, needed));
+    }
+    let mut writer = ManifestWriter::open(out, shard)?;
+    let todo = work.iter().filter(|w| w.4).count();
+    eprintln!(
+        "shard {} of {}: sequences {:?} of {} ({} to do, {} done before); manifest {}",
+        shard.index,
+        shard.count,
+        shard.range(units.len()),
+        units.len(),
+        todo,
+        mine.len() - todo,
+        writer.path().display()
+    );
+    let pipeline = if todo > 0 { a.pipeline()? } else { None };
+    let versions = Versions { seg3d: seg3d::VERSION.into(), model: model_digest.clone() };
+    let record = |unit: &str, status, frames, objects, seconds: f64, error: Option<&Error>| UnitRecord {
+        unit: unit.to_string(),
+        status,
+        shard: shard.index,
+        shard_count: shard.count,
+        frames,
+        objects,
+        seconds: (seconds * 1000.0).round() / 1000.0,
+        versions: versions.clone(),
+        error: error.map(describe),
+        retryable: error.map(|e| exit_code(e) != EXIT_INPUT),
+    };
+    let mut failed: Vec<(String, Error)> = Vec::new();
+    for (name, input, unit, digests, needed) in &work {
+        let t0 = Instant::now();
+        if !needed {
+            writer.record(&record(name, UnitStatus::Skipped, input.frames.len(), 0, 0.0, None))?;
+            continue;
+        }
+        let step = || -> Result<usize> {
+            let temp = unit.begin()?;
+            let summary = map_sequence(a, pipeline.as_ref(), input, temp, true)?;
+            unit.commit(digests)?;
+            Ok(summary.objects.len())
+        };
+        match step() {
+            Ok(objects) => {
+                let s = t0.elapsed().as_secs_f64();
+                writer.record(&record(name, UnitStatus::Done, input.frames.len(), objects, s, None))?;
+                eprintln!("sequence {name}: {} frames, {objects} objects", input.frames.len());
+            }
+            Err(e) => {
+                unit.abandon()?;
+                writer.record(&record(name, UnitStatus::Failed, 0, 0, t0.elapsed().as_secs_f64(), Some(&e)))?;
+                eprintln!("sequence {name} FAILED, skipped: {}", describe(&e));
+                failed.push((name.to_string(), e));
+            }
+        }
+    }
+    eprintln!(
+        "shard {} of {}: {} of {} sequences mapped ({} now, {} before) in {}",
+        shard.index,
+        shard.count,
+        mine.len() - failed.len(),
+        mine.len(),
+        todo - failed.len(),
+        mine.len() - todo,
+        out.display()
+    );
+    if failed.is_empty() {
+        Ok(EXIT_OK)
+    } else if failed.len() == todo {
+        Err(failed.remove(0).1)
+    } else {
+        eprintln!(
+            "seg3d: error: {} of {} sequences failed: {}",
+            failed.len(),
+            mine.len(),
+            failed.iter().map(|f| f.0.as_str()).collect::<Vec<_>>().join(", ")
+        );
+        Ok(EXIT_SOME_FRAMES_FAILED)
+    }
+}
