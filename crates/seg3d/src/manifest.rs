@@ -126,7 +126,7 @@ pub fn settle_plan(out: &Path, plan: &Plan, force: bool) -> Result<()> {
     }
     // Written under a temporary name, then renamed: shards starting together each write the
     // same plan, and a reader never sees half of one.
-    let temp = dir.join(format!(".{PLAN_FILE}.{}", std::process::id()));
+    let temp = dir.join(format!(".{PLAN_FILE}.{}", unique_suffix()));
     let text = serde_json::to_string_pretty(plan).map_err(|e| write_err(&path, e))? + "\n";
     std::fs::write(&temp, text).map_err(|e| write_err(&temp, e))?;
     std::fs::rename(&temp, &path).map_err(|e| write_err(&path, e))
@@ -295,10 +295,18 @@ pub fn write_merge(out: &Path, merge: &Merge) -> Result<PathBuf> {
     for u in &merge.units {
         text += &(serde_json::to_string(&u.record).map_err(|e| write_err(&path, e))? + "\n");
     }
-    let temp = out.join(format!(".{MERGED_FILE}.{}", std::process::id()));
+    let temp = out.join(format!(".{MERGED_FILE}.{}", unique_suffix()));
     std::fs::write(&temp, text).map_err(|e| write_err(&temp, e))?;
     std::fs::rename(&temp, &path).map_err(|e| write_err(&path, e))?;
     Ok(path)
+}
+
+/// A temporary file's suffix that no other process writing into the same (shared) folder
+/// uses at the same time: the host's name, the process id and the time in nanoseconds.
+fn unique_suffix() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname").unwrap_or_default();
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    format!("{}.{}.{nanos}", host.trim(), std::process::id())
 }
 
 fn write_err(path: &Path, e: impl std::fmt::Display) -> Error {
