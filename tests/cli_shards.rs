@@ -214,3 +214,20 @@ fn map_shards_whole_sequences() {
         "a map shards whole sequences",
     );
 }
+
+/// The Indexed Job passes its completion count to seg3d (Kubernetes does not), retries each
+/// index on its own and never retries bad input.
+#[test]
+fn the_kubernetes_job_passes_its_count_and_retries_per_index() {
+    let yaml = std::fs::read_to_string(repo("deploy/k8s/seg3d-shards.yaml")).unwrap();
+    let value = |key: &str| {
+        let line = yaml.lines().find(|l| l.trim_start().starts_with(key)).unwrap_or_else(|| panic!("no {key}"));
+        line.trim_start()[key.len()..].split_whitespace().next().unwrap().to_string()
+    };
+    assert_eq!(value("completionMode:"), "Indexed");
+    assert_eq!(value("completions:"), value("- --shard-count="), "completions and --shard-count differ");
+    assert!(value("backoffLimitPerIndex:").parse::<u32>().unwrap() > 0);
+    assert_eq!(value("restartPolicy:"), "Never");
+    assert!(yaml.contains("action: FailIndex\n        onExitCodes: {containerName: seg3d, operator: In, values: [2]}"));
+    assert!(yaml.contains("- --resume"));
+}
