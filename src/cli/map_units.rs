@@ -14,7 +14,7 @@ use seg3d::{Error, Result, message};
 use seg3d_model::sha256_hex;
 
 use super::errors::describe;
-use super::exit_codes::{EXIT_INPUT, EXIT_OK, EXIT_SOME_FRAMES_FAILED, exit_code};
+use super::exit_codes::{EXIT_INPUT, exit_code};
 use super::map::{MapArgs, MapInput, map_sequence};
 use super::run_units::file_digest;
 
@@ -127,27 +127,5 @@ pub fn map_units(a: &MapArgs) -> Result<u8> {
             }
         }
     }
-    eprintln!(
-        "shard {} of {}: {} of {} sequences mapped ({} now, {} before) in {}",
-        shard.index,
-        shard.count,
-        mine.len() - failed.len(),
-        mine.len(),
-        todo - failed.len(),
-        mine.len() - todo,
-        out.display()
-    );
-    if failed.is_empty() {
-        Ok(EXIT_OK)
-    } else if failed.len() == todo {
-        Err(failed.remove(0).1)
-    } else {
-        eprintln!(
-            "seg3d: error: {} of {} sequences failed: {}",
-            failed.len(),
-            mine.len(),
-            failed.iter().map(|f| f.0.as_str()).collect::<Vec<_>>().join(", ")
-        );
-        Ok(EXIT_SOME_FRAMES_FAILED)
-    }
+    super::shards::finish(shard, ("sequences", "mapped"), mine.len(), todo, failed, out)
 }

@@ -19,7 +19,7 @@ use seg3d::{Error, Pipeline, Result, message};
 use seg3d_model::sha256_hex;
 
 use super::errors::describe;
-use super::exit_codes::{EXIT_INPUT, EXIT_OK, EXIT_SOME_FRAMES_FAILED, exit_code};
+use super::exit_codes::{EXIT_INPUT, exit_code};
 use super::output::process_frame;
 use super::progress::Progress;
 use super::run::{RunArgs, RunInputs, frame_list};
@@ -249,27 +249,5 @@ pub fn run_units(a: &RunArgs, shard: Shard) -> Result<u8> {
         progress.update(i + 1, start);
     }
     progress.finish();
-    eprintln!(
-        "shard {} of {}: {} of {} frames done ({} now, {} before) in {}",
-        shard.index,
-        shard.count,
-        mine.len() - failed.len(),
-        mine.len(),
-        todo - failed.len(),
-        mine.len() - todo,
-        out.display()
-    );
-    if failed.is_empty() {
-        Ok(EXIT_OK)
-    } else if failed.len() == todo {
-        Err(failed.remove(0).1)
-    } else {
-        eprintln!(
-            "seg3d: error: {} of {} frames failed: {}",
-            failed.len(),
-            mine.len(),
-            failed.iter().map(|f| f.0.as_str()).collect::<Vec<_>>().join(", ")
-        );
-        Ok(EXIT_SOME_FRAMES_FAILED)
-    }
+    super::shards::finish(shard, ("frames", "done"), mine.len(), todo, failed, out)
 }

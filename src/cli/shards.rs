@@ -4,6 +4,8 @@
 //! Indexed Job's `JOB_COMPLETION_INDEX` (the count given by `--shard-count`, which Kubernetes
 //! does not pass to the pod).
 
+use std::path::Path;
+
 use clap::Args;
 use seg3d::error::OptionField;
 use seg3d::sharding::Shard;
@@ -106,6 +108,41 @@ fn in_range(shard: Result<Shard>, from: &str) -> Result<Shard> {
         }
         e => e,
     })
+}
+
+/// The end of a shard's run: one line of what it did, and its exit code. Of its `total` units
+/// `todo` ran now (the rest were done before) and `failed` failed (named with their errors);
+/// `what` names the units and what was done to them (`("frames", "done")`). When every unit
+/// that ran failed, the first one's error is the outcome.
+pub fn finish(
+    shard: Shard,
+    (units, done): (&str, &str),
+    total: usize,
+    todo: usize,
+    mut failed: Vec<(String, Error)>,
+    out: &Path,
+) -> Result<u8> {
+    eprintln!(
+        "shard {} of {}: {} of {total} {units} {done} ({} now, {} before) in {}",
+        shard.index,
+        shard.count,
+        total - failed.len(),
+        todo - failed.len(),
+        total - todo,
+        out.display()
+    );
+    if failed.is_empty() {
+        Ok(super::exit_codes::EXIT_OK)
+    } else if failed.len() == todo {
+        Err(failed.remove(0).1)
+    } else {
+        eprintln!(
+            "seg3d: error: {} of {total} {units} failed: {}",
+            failed.len(),
+            failed.iter().map(|f| f.0.as_str()).collect::<Vec<_>>().join(", ")
+        );
+        Ok(super::exit_codes::EXIT_SOME_FRAMES_FAILED)
+    }
 }
 
 #[cfg(test)]
