@@ -79,10 +79,10 @@ enum Command {
 fn main() -> ExitCode {
     seg3d::allocator::tune_for_inference();
     let outcome = match Cli::parse().command {
-        Command::Run(a) => cli::run::run(a),
+        Command::Run(a) => cli::run_units::run(a),
         Command::Detect(a) => cli::detect::detect(a),
         Command::Lift(a) => cli::lift::lift(a),
-        Command::Map(a) => cli::map::map(a),
+        Command::Map(a) => cli::map_units::map(a),
         Command::Merge(a) => cli::merge::merge(a),
         Command::Serve(a) => cli::serve::serve(a),
         Command::Inspect(a) => cli::inspect::inspect(a).map(|_| EXIT_OK),

@@ -6,11 +6,10 @@ use std::time::Instant;
 use clap::Args;
 use seg3d::categories::Categories;
 use seg3d::coordinate_frames::PoseSources;
-use seg3d::error::OptionField;
 use seg3d::inputs::{self, FramePaths};
 use seg3d::map_options::MapOptions;
 use seg3d::mapping::{MaskSource, SequenceMapper};
-use seg3d::{Error, Pipeline, Result, message};
+use seg3d::{Error, Pipeline, Result};
 use seg3d_io::{FramePosition, timestamp_from_file_name};
 use seg3d_map::MapConfig;
 
@@ -31,7 +30,7 @@ pub struct MapArgs {
     /// --resume, `seg3d merge`), mapped into --out/<sequence>/ with its own camera.json and
     /// poses (poses.txt, groundtruth.txt or trajectory.log, the first found).
     #[arg(long, value_name = "LIST|DIR", conflicts_with_all = ["poses", "ground_truth"])]
-    sequences: Option<PathBuf>,
+    pub(super) sequences: Option<PathBuf>,
     /// Camera intrinsics: seg3d JSON, Open3D JSON or ROS camera_info YAML (with --sequences:
     /// default each sequence's camera.json).
     #[arg(long, value_name = "FILE", required_unless_present = "sequences")]
@@ -90,7 +89,7 @@ pub struct MapArgs {
     #[command(flatten)]
     out: OutFlags,
     #[command(flatten)]
-    shards: ShardFlags,
+    pub(super) shards: ShardFlags,
 }
 
 impl MapArgs {
@@ -125,20 +124,9 @@ pub(super) struct MapInput {
     pub(super) labels: Option<PathBuf>,
 }
 
+/// The map of one sequence ([`map_units::map`](super::map_units::map) decides between this and
+/// a map of many sequences by units).
 pub fn map(a: MapArgs) -> Result<u8> {
-    if a.sequences.is_some() {
-        return super::map_units::map_units(&a);
-    }
-    if a.shards.asked() {
-        return Err(Error::invalid_option(message![
-            "a map shards whole sequences: give ",
-            OptionField::Sequences,
-            " with ",
-            OptionField::ShardIndex,
-            " or ",
-            OptionField::Resume
-        ]));
-    }
     a.config().validate()?;
     let input = MapInput {
         frames: a.frames()?,

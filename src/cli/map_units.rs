@@ -6,7 +6,7 @@
 use std::time::Instant;
 
 use seg3d::error::OptionField;
-use seg3d::manifest::{self, ManifestWriter, Plan, UnitRecord, UnitStatus, Versions};
+use seg3d::manifest::{self, ManifestWriter, Plan, UnitStatus, Versions};
 use seg3d::outputs;
 use seg3d::sharding::Shard;
 use seg3d::unit_outputs::{Digests, UnitDir};
@@ -14,9 +14,9 @@ use seg3d::{Error, Result, message};
 use seg3d_model::sha256_hex;
 
 use super::errors::describe;
-use super::exit_codes::{EXIT_INPUT, exit_code};
 use super::map::{MapArgs, MapInput, map_sequence};
 use super::run_units::file_digest;
+use super::shards::ShardReport;
 
 /// The digest of everything a map of `input` reads.
 fn input_digest(input: &MapInput) -> Result<String> {
@@ -32,7 +32,25 @@ fn input_digest(input: &MapInput) -> Result<String> {
     Ok(sha256_hex(all.as_bytes()))
 }
 
-pub fn map_units(a: &MapArgs) -> Result<u8> {
+/// `seg3d map`: many sequences by units with `--sequences`, else the map of one sequence.
+pub fn map(a: MapArgs) -> Result<u8> {
+    if a.sequences.is_some() {
+        return map_units(&a);
+    }
+    if a.shards.asked() {
+        return Err(Error::invalid_option(message![
+            "a map shards whole sequences: give ",
+            OptionField::Sequences,
+            " with ",
+            OptionField::ShardIndex,
+            " or ",
+            OptionField::Resume
+        ]));
+    }
+    super::map::map(a)
+}
+
+fn map_units(a: &MapArgs) -> Result<u8> {
     let shard = a.shard()?.unwrap_or(Shard::WHOLE);
     let (resume, force) = a.resume_force();
     let out = a.out();
@@ -76,35 +94,15 @@ pub fn map_units(a: &MapArgs) -> Result<u8> {
     }
     let mut writer = ManifestWriter::open(out, shard)?;
     let todo = work.iter().filter(|w| w.4).count();
-    eprintln!(
-        "shard {} of {}: sequences {:?} of {} ({} to do, {} done before); manifest {}",
-        shard.index,
-        shard.count,
-        shard.range(units.len()),
-        units.len(),
-        todo,
-        mine.len() - todo,
-        writer.path().display()
-    );
+    let report =
+        ShardReport { shard, versions: Versions { seg3d: seg3d::VERSION.into(), model: model_digest.clone() } };
+    report.started("sequences", units.len(), todo, writer.path());
     let pipeline = if todo > 0 { a.pipeline()? } else { None };
-    let versions = Versions { seg3d: seg3d::VERSION.into(), model: model_digest.clone() };
-    let record = |unit: &str, status, frames, objects, seconds: f64, error: Option<&Error>| UnitRecord {
-        unit: unit.to_string(),
-        status,
-        shard: shard.index,
-        shard_count: shard.count,
-        frames,
-        objects,
-        seconds: (seconds * 1000.0).round() / 1000.0,
-        versions: versions.clone(),
-        error: error.map(describe),
-        retryable: error.map(|e| exit_code(e) != EXIT_INPUT),
-    };
     let mut failed: Vec<(String, Error)> = Vec::new();
     for (name, input, unit, digests, needed) in &work {
         let t0 = Instant::now();
         if !needed {
-            writer.record(&record(name, UnitStatus::Skipped, input.frames.len(), 0, 0.0, None))?;
+            writer.record(&report.record(name, UnitStatus::Skipped, input.frames.len(), 0, 0.0, None))?;
             continue;
         }
         let step = || -> Result<usize> {
@@ -116,12 +114,12 @@ pub fn map_units(a: &MapArgs) -> Result<u8> {
         match step() {
             Ok(objects) => {
                 let s = t0.elapsed().as_secs_f64();
-                writer.record(&record(name, UnitStatus::Done, input.frames.len(), objects, s, None))?;
+                writer.record(&report.record(name, UnitStatus::Done, input.frames.len(), objects, s, None))?;
                 eprintln!("sequence {name}: {} frames, {objects} objects", input.frames.len());
             }
             Err(e) => {
                 unit.abandon()?;
-                writer.record(&record(name, UnitStatus::Failed, 0, 0, t0.elapsed().as_secs_f64(), Some(&e)))?;
+                writer.record(&report.record(name, UnitStatus::Failed, 0, 0, t0.elapsed().as_secs_f64(), Some(&e)))?;
                 eprintln!("sequence {name} FAILED, skipped: {}", describe(&e));
                 failed.push((name.to_string(), e));
             }

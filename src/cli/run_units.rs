@@ -11,7 +11,7 @@ use std::time::Instant;
 use seg3d::categories::Categories;
 use seg3d::error::OptionField;
 use seg3d::inputs::{self, FramePaths};
-use seg3d::manifest::{self, ManifestWriter, Plan, UnitRecord, UnitStatus, Versions};
+use seg3d::manifest::{self, ManifestWriter, Plan, UnitStatus, Versions};
 use seg3d::outputs::{self, FrameOptions};
 use seg3d::sharding::{self, Shard};
 use seg3d::unit_outputs::{Digests, UnitDir};
@@ -19,14 +19,22 @@ use seg3d::{Error, Pipeline, Result, message};
 use seg3d_model::sha256_hex;
 
 use super::errors::describe;
-use super::exit_codes::{EXIT_INPUT, exit_code};
 use super::output::process_frame;
 use super::progress::Progress;
 use super::run::{RunArgs, RunInputs, frame_list};
+use super::shards::ShardReport;
+
+/// `seg3d run`: by units when the arguments ask for it ([`wanted`]), else the plain run.
+pub fn run(a: RunArgs) -> Result<u8> {
+    match wanted(&a)? {
+        Some(shard) => run_units(&a, shard),
+        None => super::run::run(a),
+    }
+}
 
 /// The shard to run when `a` asks for a run by units: --sequences, a shard from the flags or
 /// the environment, or --resume. `None`: the plain run.
-pub fn wanted(a: &RunArgs) -> Result<Option<Shard>> {
+fn wanted(a: &RunArgs) -> Result<Option<Shard>> {
     let set = a.sequences.is_some() || a.sequence.is_some() || a.associations.is_some() || a.color.len() > 1;
     if !set {
         // One frame: a scheduler's variables are not ours to act on, but flags are refused.
@@ -133,7 +141,7 @@ fn options_text(a: &RunArgs) -> String {
     )
 }
 
-pub fn run_units(a: &RunArgs, shard: Shard) -> Result<u8> {
+fn run_units(a: &RunArgs, shard: Shard) -> Result<u8> {
     if a.masks.results.is_some() {
         return Err(Error::invalid_option(message![
             "--results writes one file for a whole run, which a sharded or resumable run does not have; each \
@@ -179,29 +187,13 @@ pub fn run_units(a: &RunArgs, shard: Shard) -> Result<u8> {
     }
     let mut writer = ManifestWriter::open(out, shard)?;
     let versions = Versions { seg3d: seg3d::VERSION.into(), model: model_digest.clone() };
-    let record = |unit: &Unit, status, objects, seconds: f64, error: Option<&Error>| UnitRecord {
-        unit: unit.name.clone(),
-        status,
-        shard: shard.index,
-        shard_count: shard.count,
-        frames: usize::from(status != UnitStatus::Failed),
-        objects,
-        seconds: (seconds * 1000.0).round() / 1000.0,
-        versions: versions.clone(),
-        error: error.map(describe),
-        retryable: error.map(|e| exit_code(e) != EXIT_INPUT),
+    let report = ShardReport { shard, versions };
+    // A frame's unit holds one frame, unless it failed.
+    let record = |u: &Unit, status, objects, seconds: f64, error: Option<&Error>| {
+        report.record(&u.name, status, usize::from(status != UnitStatus::Failed), objects, seconds, error)
     };
     let todo = work.iter().filter(|w| w.2).count();
-    eprintln!(
-        "shard {} of {}: units {:?} of {} ({} to do, {} done before); manifest {}",
-        shard.index,
-        shard.count,
-        shard.range(units.len()),
-        units.len(),
-        todo,
-        mine.len() - todo,
-        writer.path().display()
-    );
+    report.started("units", units.len(), todo, writer.path());
     let pipeline = if todo > 0 {
         let model = a.model.load()?;
         Some(Pipeline::new(model, lift_config)?.with_classes(a.model.classes.clone()))

@@ -8,6 +8,7 @@ use std::path::Path;
 
 use clap::Args;
 use seg3d::error::OptionField;
+use seg3d::manifest::{UnitRecord, UnitStatus, Versions};
 use seg3d::sharding::Shard;
 use seg3d::{Error, Result, message};
 
@@ -142,6 +143,54 @@ pub fn finish(
             failed.iter().map(|f| f.0.as_str()).collect::<Vec<_>>().join(", ")
         );
         Ok(super::exit_codes::EXIT_SOME_FRAMES_FAILED)
+    }
+}
+
+/// What a shard's process says of its units: the line it starts with, and a manifest record
+/// per unit.
+pub struct ShardReport {
+    /// The shard.
+    pub shard: Shard,
+    /// What made its outputs.
+    pub versions: Versions,
+}
+
+impl ShardReport {
+    /// The first line: which of the `total` units (`what`) are this shard's, how many of them
+    /// are still `todo`, and where its manifest goes.
+    pub fn started(&self, what: &str, total: usize, todo: usize, manifest: &Path) {
+        let (shard, mine) = (self.shard, self.shard.range(total));
+        eprintln!(
+            "shard {} of {}: {what} {mine:?} of {total} ({todo} to do, {} done before); manifest {}",
+            shard.index,
+            shard.count,
+            mine.len() - todo,
+            manifest.display()
+        );
+    }
+
+    /// The manifest record of `unit`; `error` says why it failed (and whether a retry can help).
+    pub fn record(
+        &self,
+        unit: &str,
+        status: UnitStatus,
+        frames: usize,
+        objects: usize,
+        seconds: f64,
+        error: Option<&Error>,
+    ) -> UnitRecord {
+        UnitRecord {
+            unit: unit.to_string(),
+            status,
+            shard: self.shard.index,
+            shard_count: self.shard.count,
+            frames,
+            objects,
+            seconds: (seconds * 1000.0).round() / 1000.0,
+            versions: self.versions.clone(),
+            error: error.map(super::errors::describe),
+            retryable: error.map(|e| super::exit_codes::exit_code(e) != super::exit_codes::EXIT_INPUT),
+        }
     }
 }
 
