@@ -7,7 +7,6 @@ use std::time::Instant;
 
 use seg3d::error::OptionField;
 use seg3d::manifest::{self, ManifestWriter, Plan, UnitStatus, Versions};
-use seg3d::outputs;
 use seg3d::sharding::Shard;
 use seg3d::unit_outputs::{Digests, UnitDir};
 use seg3d::{Error, Result, message};
@@ -16,7 +15,7 @@ use seg3d_model::sha256_hex;
 use super::errors::describe;
 use super::map::{MapArgs, MapInput, map_sequence};
 use super::run_units::file_digest;
-use super::shards::ShardReport;
+use super::shards::{ShardReport, named_sequences};
 
 /// The digest of everything a map of `input` reads.
 fn input_digest(input: &MapInput) -> Result<String> {
@@ -54,22 +53,7 @@ fn map_units(a: &MapArgs) -> Result<u8> {
     let shard = a.shard()?.unwrap_or(Shard::WHOLE);
     let (resume, force) = a.resume_force();
     let out = a.out();
-    let mut units = Vec::new();
-    let mut names = std::collections::BTreeMap::new();
-    for dir in a.sequence_list()? {
-        let name = outputs::file_safe_keep_case(&dir.file_name().unwrap_or_default().to_string_lossy());
-        if let Some(other) = names.insert(name.clone(), dir.clone()) {
-            return Err(Error::input(message![
-                OptionField::Sequences,
-                format!(
-                    " names two sequences that would both write --out/{name}/: {} and {}; rename one",
-                    other.display(),
-                    dir.display()
-                )
-            ]));
-        }
-        units.push((name, dir));
-    }
+    let units = named_sequences(a.sequence_list()?)?;
     let model_digest = match a.weights() {
         Some(w) => file_digest(w)?,
         None => "labels".to_string(),

@@ -22,7 +22,7 @@ use super::errors::describe;
 use super::output::process_frame;
 use super::progress::Progress;
 use super::run::{RunArgs, RunInputs, frame_list};
-use super::shards::ShardReport;
+use super::shards::{ShardReport, named_sequences};
 
 /// `seg3d run`: by units when the arguments ask for it ([`wanted`]), else the plain run.
 pub fn run(a: RunArgs) -> Result<u8> {
@@ -80,19 +80,7 @@ fn units(a: &RunArgs) -> Result<(Vec<Input>, Vec<Unit>)> {
     let mut inputs = Vec::new();
     match &a.sequences {
         Some(source) => {
-            let mut names = std::collections::BTreeMap::new();
-            for dir in sharding::sequence_list(source)? {
-                let name = outputs::file_safe_keep_case(&dir.file_name().unwrap_or_default().to_string_lossy());
-                if let Some(other) = names.insert(name.clone(), dir.clone()) {
-                    return Err(Error::input(message![
-                        OptionField::Sequences,
-                        format!(
-                            " names two sequences that would both write --out/{name}/: {} and {}; rename one",
-                            other.display(),
-                            dir.display()
-                        )
-                    ]));
-                }
+            for (name, dir) in named_sequences(sharding::sequence_list(source)?)? {
                 let camera_file = a.camera.clone().unwrap_or_else(|| dir.join("camera.json"));
                 let camera = inputs::read_camera(&camera_file)?;
                 let frames = inputs::sequence_dir(&dir)?;

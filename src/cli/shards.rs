@@ -4,7 +4,7 @@
 //! Indexed Job's `JOB_COMPLETION_INDEX` (the count given by `--shard-count`, which Kubernetes
 //! does not pass to the pod).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use clap::Args;
 use seg3d::error::OptionField;
@@ -144,6 +144,28 @@ pub fn finish(
         );
         Ok(super::exit_codes::EXIT_SOME_FRAMES_FAILED)
     }
+}
+
+/// Each sequence folder with the name of its output folder (`--out/<name>/`); two folders of
+/// the same name are refused.
+pub fn named_sequences(dirs: Vec<PathBuf>) -> Result<Vec<(String, PathBuf)>> {
+    let mut names = std::collections::BTreeMap::new();
+    let mut named = Vec::with_capacity(dirs.len());
+    for dir in dirs {
+        let name = seg3d::outputs::file_safe_keep_case(&dir.file_name().unwrap_or_default().to_string_lossy());
+        if let Some(other) = names.insert(name.clone(), dir.clone()) {
+            return Err(Error::input(message![
+                OptionField::Sequences,
+                format!(
+                    " names two sequences that would both write --out/{name}/: {} and {}; rename one",
+                    other.display(),
+                    dir.display()
+                )
+            ]));
+        }
+        named.push((name, dir));
+    }
+    Ok(named)
 }
 
 /// What a shard's process says of its units: the line it starts with, and a manifest record
