@@ -87,9 +87,12 @@ pub use size::depth_noise::DepthNoise;
 pub use size::diameter::DiameterMethod;
 pub use size::measured_size::{MEASURED_SIZE_NAME, MeasuredSize};
 pub use size::min_area_rect::{MinAreaRect, convex_hull, min_area_rect};
-pub use size::object_size::{Diameter, Footprint, NoiseSource, ObjectSize, OutlineSummary, SizeEstimate};
+pub use size::object_size::{
+    Diameter, Footprint, IntervalFactors, NoiseSource, ObjectSize, OutlineSummary, SizeEstimate,
+};
 pub use size::outline::{Outline, OutlinePoint, OutlineSource, trace_outline};
 pub use size::shape_hint::ShapeHint;
+pub use size::size_calibration::{CalibrationSample, ClassFactors, MIN_MEASUREMENTS, SizeCalibration};
 pub use size::size_config::SizeConfig;
 pub use size::size_error::SizeError;
 pub use size::support_plane::{SupportPlane, fit_support_plane};

@@ -33,6 +33,8 @@ enum Kind {
     Cup,
     Ball,
     ClockStanding,
+    /// The clock standing turned 75° from face-on: its face is a sliver beside the rim.
+    ClockNearEdgeOn,
     ClockLying,
 }
 
@@ -77,7 +79,7 @@ fn scene(kind: Kind, distance: f64, depression: f64) -> Scene {
         Kind::Book | Kind::BookYawed15 => (0.0175, "book"),
         Kind::Cup => (cup_h / 2.0, "cup"),
         Kind::Ball => (ball_r, "ball"),
-        Kind::ClockStanding => (clock_r, "clock"),
+        Kind::ClockStanding | Kind::ClockNearEdgeOn => (clock_r, "clock"),
         Kind::ClockLying => (clock_t / 2.0, "clock"),
     };
     let top = Tabletop::new(distance, depression, aim);
@@ -102,15 +104,12 @@ fn scene(kind: Kind, distance: f64, depression: f64) -> Scene {
             Solid::Sphere { center: base + top.up * ball_r, radius: ball_r },
             Truth { height: 2.0 * ball_r, diameter: Some(2.0 * ball_r), ..Truth::default() },
         ),
-        Kind::ClockStanding => {
+        Kind::ClockStanding | Kind::ClockNearEdgeOn => {
             let center = base + top.up * clock_r;
+            let turn = if kind == Kind::ClockStanding { 0.0 } else { 75f64.to_radians() };
+            let axis = top.forward * turn.cos() + top.right * turn.sin();
             (
-                Solid::Cylinder {
-                    base: center - top.forward * (clock_t / 2.0),
-                    axis: top.forward,
-                    radius: clock_r,
-                    height: clock_t,
-                },
+                Solid::Cylinder { base: center - axis * (clock_t / 2.0), axis, radius: clock_r, height: clock_t },
                 Truth { height: 2.0 * clock_r, diameter: Some(2.0 * clock_r), ..Truth::default() },
             )
         }
@@ -327,8 +326,16 @@ fn soft_probability_maps_measure_within_half_a_pixel() {
             assert!(r.err_px().abs() <= 0.5, "{} {}: error {:.3} px > 0.5 px", r.scene, r.size, r.err_px());
         }
     }
-    let m_soft = median(soft.iter().map(|r| r.err_px().abs()).collect());
-    let m_bin = median(binary.iter().map(|r| r.err_px().abs()).collect());
+    // A standing disc's diameter is its height (one number twice, from its top's points, not
+    // its outline): the comparison counts it once.
+    let outline_sizes = |recs: &[Record]| -> Vec<f64> {
+        recs.iter()
+            .filter(|r| !(r.kind == Kind::ClockStanding && r.size == "diameter"))
+            .map(|r| r.err_px().abs())
+            .collect()
+    };
+    let m_soft = median(outline_sizes(&soft));
+    let m_bin = median(outline_sizes(&binary));
     let worst = soft.iter().map(|r| r.err_px().abs()).fold(0.0, f64::max);
     eprintln!("median |error|: probability maps {m_soft:.3} px, binary masks {m_bin:.3} px; worst soft {worst:.3} px");
     // The sub-pixel gain: a binary mask's outline is the pixel edge, which
@@ -492,7 +499,23 @@ fn shape_hints_pick_the_measurement() {
     let lifted = lift(&sc, frame.depth.clone(), vec![true_mask(&sc, &frame)], &LiftConfig::default());
     let s = lifted.instances[0].size.as_ref().unwrap();
     assert_eq!(s.shape, ShapeHint::Disc);
-    assert_eq!(s.diameter.unwrap().method, DiameterMethod::DiscFace);
+    assert_eq!(s.diameter.unwrap().method, DiameterMethod::DiscHeight);
+    // Turned near edge-on, the face is a sliver and its width is not the diameter; the top's
+    // height is, within the stated uncertainty, as face-on.
+    for kind in [Kind::ClockStanding, Kind::ClockNearEdgeOn] {
+        let sc = scene(kind, 0.8, 30.0);
+        let frame = render(&sc.top.camera, &sc.solids);
+        let lifted = lift(&sc, frame.depth.clone(), vec![true_mask(&sc, &frame)], &LiftConfig::default());
+        let d = lifted.instances[0].size.as_ref().unwrap().diameter.unwrap();
+        let err = d.value.value_mm - sc.truth.diameter.unwrap() * 1e3;
+        assert_eq!(d.method, DiameterMethod::DiscHeight, "{}", sc.name);
+        assert!(
+            err.abs() <= d.value.uncertainty_mm,
+            "{}: diameter off by {err} mm (± {})",
+            sc.name,
+            d.value.uncertainty_mm
+        );
+    }
     let sc = scene(Kind::ClockLying, 0.8, 30.0);
     let frame = render(&sc.top.camera, &sc.solids);
     let lifted = lift(&sc, frame.depth.clone(), vec![true_mask(&sc, &frame)], &LiftConfig::default());

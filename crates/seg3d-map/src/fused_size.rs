@@ -59,7 +59,12 @@ impl FusedSize {
 
     /// As seg3d-lift's measured size (what the viewer's label shows).
     pub fn measured(&self) -> MeasuredSize {
-        MeasuredSize { whd_mm: self.whd_mm, uncertainty_mm: self.uncertainty_mm, lower_bound: self.lower_bound }
+        MeasuredSize {
+            whd_mm: self.whd_mm,
+            uncertainty_mm: self.uncertainty_mm,
+            interval_level: None,
+            lower_bound: self.lower_bound,
+        }
     }
 }
 

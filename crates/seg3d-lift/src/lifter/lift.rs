@@ -11,6 +11,7 @@ use crate::lifter::outlier_filter::DepthBand;
 use crate::lifter::ray_table::RayTable;
 use crate::lifter::surface_continuity::reclaim;
 use crate::lifter::surface_depth::Samples;
+use crate::size::depth_edges::pull_in_to_depth_edges;
 use crate::size::object_size::{ObjectSize, SizeInput, measure_size};
 use crate::size::outline::trace_window;
 use crate::size::size_error::SizeError;
@@ -445,7 +446,11 @@ impl Lifter {
                     })
             })
         };
-        let outline = trace_window(filled, *win, w, h, inst.mask.probability(), cfg.probability_sigma);
+        let mut outline = trace_window(filled, *win, w, h, inst.mask.probability(), cfg.probability_sigma);
+        let z_at = |u: i64, v: i64| -> Option<f64> {
+            (u >= 0 && v >= 0).then(|| point_at(u as u32, v as u32)).flatten().map(|x| x.z)
+        };
+        pull_in_to_depth_edges(&mut outline, z_at);
         // The pixels the depth filter dropped that continue the kept surface.
         let (mut pixels, mut points) =
             reclaim(*win, &eroded, obj.cloud.pixels(), obj.cloud.points(), self.camera.fx, &point_at);

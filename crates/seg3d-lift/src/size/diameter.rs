@@ -28,16 +28,24 @@
 //!   the eye, the object is a disc of radius `r` whose centre is `D⊥` from
 //!   the eye; the outline rays' azimuths about `n` span exactly `2α` with
 //!   `r = D⊥ sin α` (the extremes are the tangent rulings, the silhouette's
-//!   sides). `d` = the least horizontal range, along the bisecting azimuth,
+//!   sides). Every outline ray of a side lies on its ruling, so a side's
+//!   azimuth is the median of the rays within a pixel of its outermost
+//!   (`straight_edge`), not the outermost alone, which is the most outward
+//!   of many quantised rows (a binary mask's diameter came out about a pixel
+//!   too wide on every cup and bottle). `d` = the least horizontal range, along the bisecting azimuth,
 //!   of the object's points within 2 px of that azimuth: the front ruling's
 //!   `D⊥ - r` (a cap's front edge has the same range).
-//! - **Disc standing on its edge** (a clock): the face is a plane. The face
-//!   plane is fitted (RANSAC) to the object's points, the outline rays are
-//!   intersected with it, and the diameter is the lifted outline's extent
-//!   along the face's horizontal direction (`n × face normal`): the rim
-//!   circle's width at the height of its centre, the axis depth. A disc
-//!   whose face normal is within 45° of `n` is lying flat and is measured as
-//!   an upright cylinder.
+//! - **Disc standing on its edge** (a clock): its rim touches the support
+//!   plane one diameter below its top, so the diameter is the height of its
+//!   top above the plane, with that height's bounds; its footprint (the
+//!   minimum-area rectangle of its points and outline on the plane) places
+//!   its centre and axis. A disc stands when that height exceeds half the
+//!   footprint's length; else it lies flat and is measured as an upright
+//!   cylinder. The face's own width is not the measure: seen within some
+//!   60° of edge-on the face is a sliver and a plane fitted to the points
+//!   takes the rim, whose width is the thickness (a 228 mm clock was
+//!   measured 45-80 mm so, or taken for lying flat where the fit took the
+//!   rim's top, and 260 mm where the rim's side widened an oblique face).
 //!
 //! Uncertainty: each outline point's ray is also taken at its position moved
 //! by its localisation along its normal; how much that moves the quantity
@@ -48,8 +56,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::size::plane_fit::PlaneFit;
-use crate::size::uncertain_maximum::{Candidate, Extreme, extreme};
+use crate::size::uncertain_maximum::{Candidate, Extreme, extreme, straight_edge};
 
 /// How a diameter was measured.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -59,8 +66,8 @@ pub enum DiameterMethod {
     SphereCone,
     /// The tangent planes about the vertical axis (upright cylinder, disc lying flat).
     VerticalAxis,
-    /// The outline on the face plane of a disc standing on its edge.
-    DiscFace,
+    /// The height of the top of a disc standing on its edge.
+    DiscHeight,
 }
 
 /// An outline ray and the same ray with the point moved by its localisation.
@@ -195,13 +202,16 @@ pub(crate) fn sphere(
 /// Upright cylinder about the support normal `n` (plane `n·x + offset = 0`).
 /// `points` are the object's (smoothed) points with their depth standard
 /// errors; `band` is the lateral half-width, metres per metre of range, of the
-/// strip about the bisecting azimuth whose points give the front range.
+/// strip about the bisecting azimuth whose points give the front range;
+/// `pixel_angle` the angle of a pixel (radians, `1 / f`), how far below a side's
+/// outermost ray the rays of that side are taken.
 pub(crate) fn vertical_axis(
     rays: &[Ray],
     n: &Vector3<f64>,
     offset: f64,
     points: &[(Vector3<f64>, f64)],
     band: f64,
+    pixel_angle: f64,
 ) -> Option<DiameterFit> {
     if rays.len() < 4 {
         return None;
@@ -225,8 +235,9 @@ pub(crate) fn vertical_axis(
             })
             .collect()
     };
-    let hi = extreme(&cand(1.0))?;
-    let lo = extreme(&cand(-1.0))?;
+    // Each side is a tangent ruling: every outline ray of it has its azimuth (see `straight_edge`).
+    let hi = straight_edge(&cand(1.0), pixel_angle)?;
+    let lo = straight_edge(&cand(-1.0), pixel_angle)?;
     let alpha = (hi.value + lo.value) / 2.0;
     let mid = (hi.value - lo.value) / 2.0;
     let b = e1 * mid.cos() + e2 * mid.sin();
@@ -258,44 +269,23 @@ pub(crate) fn vertical_axis(
     })
 }
 
-/// Disc standing on its edge: the face plane `face` (normal towards the
-/// camera), the support normal `n`.
-pub(crate) fn disc_face(rays: &[Ray], face: &PlaneFit, n: &Vector3<f64>) -> Option<DiameterFit> {
-    let h = n.cross(&face.normal);
-    if h.norm() < 1e-6 || rays.len() < 4 {
-        return None;
-    }
-    let h = h.normalize();
-    let lift = |r: &Vector3<f64>| -> Option<Vector3<f64>> {
-        let den = face.normal.dot(r);
-        let t = -face.offset / den;
-        (den.abs() > 1e-9 && t > 0.0).then(|| r * t)
-    };
-    let mut lifted = Vec::with_capacity(rays.len());
-    for r in rays {
-        if let (Some(x), Some(xm)) = (lift(&r.r), lift(&r.moved)) {
-            lifted.push((x, xm - x));
-        }
-    }
-    let cand = |sign: f64| -> Vec<Candidate> {
-        lifted.iter().map(|(x, m)| Candidate { value: sign * x.dot(&h), pixel: m.dot(&h).abs(), sigma: 0.0 }).collect()
-    };
-    let hi = extreme(&cand(1.0))?;
-    let lo = extreme(&cand(-1.0))?;
-    let value = hi.value + lo.value;
-    // The horizontal extremes of the rim circle are at its centre's height
-    // (within the circle's flatness there: the centre's height is not measured from them).
-    let center = (lifted[hi.index].0 + lifted[lo.index].0) / 2.0;
-    // A shift of the face plane along its normal by δ scales lifted points by δ / offset.
-    let rel = 3.0 * face.offset_sigma / face.offset.abs();
-    let depth = value * rel;
-    Some(DiameterFit {
-        method: DiameterMethod::DiscFace,
+/// Disc standing on its edge, of the height `[value, pixel, depth]` (metres)
+/// of its top above the support plane (upward normal `n`): that height is its
+/// diameter. Its footprint's centre `base` (on the plane) and width direction
+/// `axis` (across the face) place it.
+pub(crate) fn standing_disc(
+    base: Vector3<f64>,
+    axis: Vector3<f64>,
+    n: &Vector3<f64>,
+    [value, pixel, depth]: [f64; 3],
+) -> DiameterFit {
+    DiameterFit {
+        method: DiameterMethod::DiscHeight,
         value,
-        pixel: hi.pixel + lo.pixel,
+        pixel,
         depth,
-        center,
-        axis: face.normal,
+        center: base + n * (value / 2.0),
+        axis,
         height: None,
-    })
+    }
 }

@@ -25,8 +25,15 @@ pub const MEASURED_SIZE_NAME: &str = "gravity-aligned size on the support plane"
 pub struct MeasuredSize {
     /// Width, height, depth, millimetres.
     pub whd_mm: [f64; 3],
-    /// The stated uncertainty of each, millimetres.
+    /// The stated uncertainty of each, millimetres: a calibrated interval's half-width where
+    /// `interval_level` says so, else the bound from the outline's localisation and the depth
+    /// noise (see [`ObjectSize`]).
     pub uncertainty_mm: [f64; 3],
+    /// The share of true sizes the ± held on its calibration's scenes (e.g. 0.9), where the
+    /// lifting had a size calibration ([`SizeCalibration`](crate::SizeCalibration)); `None`:
+    /// the ± is the bound.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interval_level: Option<f64>,
     /// The object is truncated or occluded: each size is a lower bound.
     pub lower_bound: bool,
 }
@@ -37,17 +44,31 @@ impl MeasuredSize {
     pub fn text(&self) -> String {
         let [w, h, d] = self.whd_mm;
         let [uw, uh, ud] = self.uncertainty_mm;
+        let level = self.interval_level.map_or(String::new(), |l| format!(" ({:.0} %)", l * 100.0));
         format!(
-            "{w:.0} × {h:.0} × {d:.0} mm ± {uw:.0} {uh:.0} {ud:.0}{}",
+            "{w:.0} × {h:.0} × {d:.0} mm ± {uw:.0} {uh:.0} {ud:.0}{level}{}",
             if self.lower_bound { ", lower bound" } else { "" }
         )
     }
 }
 
 impl ObjectSize {
-    /// The size as width x height x depth (see the module docs); `None` when the size lacks
-    /// the diameter or footprint its shape needs.
+    /// The size as width x height x depth (see the module docs), its ± the calibrated
+    /// interval where the size has one ([`ObjectSize::interval`]), else the bound; `None` when
+    /// the size lacks the diameter or footprint its shape needs.
     pub fn measured(&self) -> Option<MeasuredSize> {
+        let mut m = self.measured_bound()?;
+        if let Some(interval) = &self.interval {
+            for (u, f) in m.uncertainty_mm.iter_mut().zip(interval.factors) {
+                *u *= f.unwrap_or(1.0);
+            }
+            m.interval_level = Some(interval.level);
+        }
+        Some(m)
+    }
+
+    /// [`ObjectSize::measured`] with the bound as its ± (what a calibration scales).
+    pub fn measured_bound(&self) -> Option<MeasuredSize> {
         let h = self.height;
         let dia = self.diameter.map(|d| d.value);
         let (w, d) = match self.shape {
@@ -61,6 +82,7 @@ impl ObjectSize {
         Some(MeasuredSize {
             whd_mm: [w.value_mm, h.value_mm, d.value_mm],
             uncertainty_mm: [w.uncertainty_mm, h.uncertainty_mm, d.uncertainty_mm],
+            interval_level: None,
             lower_bound: self.lower_bound,
         })
     }
@@ -121,8 +143,14 @@ mod tests {
 
     #[test]
     fn the_text_shows_whole_millimetres_and_the_flag() {
-        let s = MeasuredSize { whd_mm: [86.4, 287.6, 85.6], uncertainty_mm: [0.8, 1.5, 0.8], lower_bound: false };
+        let s = MeasuredSize {
+            whd_mm: [86.4, 287.6, 85.6],
+            uncertainty_mm: [0.8, 1.5, 0.8],
+            interval_level: None,
+            lower_bound: false,
+        };
         assert_eq!(s.text(), "86 × 288 × 86 mm ± 1 2 1");
+        assert_eq!(MeasuredSize { interval_level: Some(0.9), ..s }.text(), "86 × 288 × 86 mm ± 1 2 1 (90 %)");
         let s = MeasuredSize { lower_bound: true, ..s };
         assert!(s.text().ends_with(", lower bound"));
     }

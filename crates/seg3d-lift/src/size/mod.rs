@@ -1,3 +1,4 @@
+pub(crate) mod depth_edges;
 pub(crate) mod depth_noise;
 pub(crate) mod diameter;
 pub(crate) mod measured_size;
@@ -6,6 +7,7 @@ pub(crate) mod object_size;
 pub(crate) mod outline;
 pub(crate) mod plane_fit;
 pub(crate) mod shape_hint;
+pub(crate) mod size_calibration;
 pub(crate) mod size_config;
 pub(crate) mod size_error;
 pub(crate) mod support_plane;

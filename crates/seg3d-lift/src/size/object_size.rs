@@ -72,12 +72,12 @@ use crate::size::depth_noise::NoiseModel;
 use crate::size::diameter::{self, DiameterFit, DiameterMethod, Ray};
 use crate::size::min_area_rect::min_area_rect;
 use crate::size::outline::{Outline, OutlinePoint, OutlineSource};
-use crate::size::plane_fit::{PlaneFit, SplitMix64, least_squares, ransac_plane};
+use crate::size::plane_fit::PlaneFit;
 use crate::size::shape_hint::ShapeHint;
 use crate::size::size_config::SizeConfig;
 use crate::size::size_error::SizeError;
 use crate::size::support_plane::{self, SupportPlane};
-use crate::size::uncertain_maximum::{Candidate, Extreme, extreme};
+use crate::size::uncertain_maximum::{Candidate, Extreme, extreme, straight_edge};
 use crate::size::visibility::{MIN_OCCLUDED_POINTS, occluded_points};
 use seg3d_core::Camera;
 
@@ -210,6 +210,21 @@ pub struct ObjectSize {
     pub reclaimed_points: usize,
     /// What the outline contributed.
     pub outline: OutlineSummary,
+    /// With a size calibration ([`SizeConfig::calibration`]), what turns each stated bound
+    /// into a calibrated interval: see [`ObjectSize::measured`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interval: Option<IntervalFactors>,
+}
+
+/// The calibrated interval of an object's width, height and depth: `factors[k]` times the
+/// stated bound holds the true size with probability `level` on scenes like the calibration's
+/// (`None` for a dimension the calibration has no factor for: that one keeps its bound).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IntervalFactors {
+    /// The calibrated share, e.g. 0.9.
+    pub level: f64,
+    /// Width, height, depth.
+    pub factors: [Option<f64>; 3],
 }
 
 /// Everything [`measure_size`] needs about one instance.
@@ -281,12 +296,37 @@ pub(crate) fn measure_size(input: &SizeInput<'_>) -> Result<ObjectSize, SizeErro
     let candidates: Vec<Bounded> =
         if use_outline { points.iter().chain(&outline.lifted).copied().collect() } else { points.clone() };
 
-    let fit_d = fit_diameter(shape, input, &noise, &points, &outline.rays, &fit);
-    let height = height(&candidates, points.len(), samples, &fit, fit_d, lower_bound)?;
-
-    // Footprint: box-like objects (a round object's is its diameter's circle).
-    let footprint =
-        if shape == ShapeHint::BoxLike { footprint(&candidates, &fit.normal, fit.offset, lower_bound) } else { None };
+    let (highest, plane_term) = top_height(&candidates, points.len(), samples, &fit, lower_bound, false)?;
+    // The footprint: box-like objects and a disc standing on its edge (its length the
+    // diameter's direction, its width the thickness); a disc lying flat or another round
+    // object has its diameter's circle. A disc stands when its top is higher than half the
+    // footprint's length (standing, the height is the diameter and the length at most that;
+    // lying flat, the height is its thickness and the length its diameter).
+    let rect = match shape {
+        ShapeHint::BoxLike | ShapeHint::Disc => {
+            footprint(&candidates, points.len(), &fit.normal, fit.offset, lower_bound)
+        }
+        _ => None,
+    };
+    let standing = rect.filter(|f| shape == ShapeHint::Disc && highest.value_mm > 0.5 * f.length.value_mm);
+    // Flat tops: a box's (the shape box-like measures), a cylinder's rim or cap, a disc lying
+    // flat; a standing disc's rim and a ball are round on top.
+    let flat = match shape {
+        ShapeHint::BoxLike | ShapeHint::UprightCylinder => true,
+        ShapeHint::Disc => standing.is_none(),
+        ShapeHint::Sphere => false,
+    };
+    let top = match flat {
+        true => top_height(&candidates, points.len(), samples, &fit, lower_bound, true)?.0,
+        false => highest,
+    };
+    let fit_d = fit_diameter(shape, input, &noise, &points, &outline.rays, &fit, standing.map(|f| (f, top)));
+    // A sphere's top is in the eroded band when seen from low down: the fitted sphere gives it.
+    let height = match fit_d.and_then(|d| d.height) {
+        Some((value, pixel, depth)) => SizeEstimate::new(value, pixel, depth + plane_term, lower_bound),
+        None => top,
+    };
+    let footprint = if shape == ShapeHint::BoxLike { rect } else { standing };
     let diameter = fit_d.map(|d| Diameter {
         value: SizeEstimate::new(d.value, d.pixel, d.depth, lower_bound),
         method: d.method,
@@ -316,6 +356,10 @@ pub(crate) fn measure_size(input: &SizeInput<'_>) -> Result<ObjectSize, SizeErro
         surface_points: samples.points.len(),
         reclaimed_points: input.reclaimed,
         outline: outline_summary(input.outline, outline.lifted.len(), occluded_count),
+        interval: cfg
+            .calibration
+            .as_ref()
+            .map(|c| IntervalFactors { level: c.level, factors: c.factors(input.class_name) }),
     })
 }
 
@@ -448,7 +492,8 @@ fn occluded_outline_points(
 }
 
 /// The diameter of a round object from the silhouette's tangent `rays` (none
-/// for a box-like one).
+/// for a box-like one); a disc standing on its edge from its footprint and its
+/// top's height (`standing`).
 fn fit_diameter(
     shape: ShapeHint,
     input: &SizeInput<'_>,
@@ -456,50 +501,51 @@ fn fit_diameter(
     points: &[Bounded],
     rays: &[Ray],
     fit: &PlaneFit,
+    standing: Option<(Footprint, SizeEstimate)>,
 ) -> Option<DiameterFit> {
-    let cfg = input.config;
     let (n, offset) = (fit.normal, fit.offset);
     let smoothed: Vec<(Vector3<f64>, f64)> = points.iter().map(|b| (b.x, b.sigma_z)).collect();
     let band = 2.0 / input.camera.fx;
+    let pixel_angle = 1.0 / input.camera.fx;
     match shape {
         ShapeHint::BoxLike => None,
         ShapeHint::Sphere => {
             let raw: Vec<(Vector3<f64>, f64)> = input.samples.points.iter().map(|x| (*x, noise.sigma(x.z))).collect();
             diameter::sphere(rays, &n, offset, &raw)
         }
-        ShapeHint::UprightCylinder => diameter::vertical_axis(rays, &n, offset, &smoothed, band),
-        ShapeHint::Disc => {
-            let zmed = input.median_depth;
-            let t = cfg.plane_threshold_m.max(3.0 * noise.sigma(zmed));
-            let pts: Vec<Vector3<f64>> = points.iter().map(|b| b.x).collect();
-            let face = ransac_plane(&pts, t, cfg.ransac_iterations, &mut SplitMix64::new(cfg.seed))
-                .and_then(|f| least_squares(&pts, &f.inliers))
-                .map(|f| if f.offset < 0.0 { f.flipped() } else { f });
-            match face {
-                Some(f) if f.normal.dot(&n).abs() < std::f64::consts::FRAC_1_SQRT_2 => {
-                    diameter::disc_face(rays, &f, &n)
-                }
-                _ => diameter::vertical_axis(rays, &n, offset, &smoothed, band),
+        ShapeHint::UprightCylinder => diameter::vertical_axis(rays, &n, offset, &smoothed, band, pixel_angle),
+        ShapeHint::Disc => match standing {
+            Some((f, top)) => {
+                let height_m = [top.value_mm, top.pixel_mm, top.depth_mm].map(|v| v * 1e-3);
+                Some(diameter::standing_disc(f.center_m, f.width_axis, &n, height_m))
             }
-        }
+            None => diameter::vertical_axis(rays, &n, offset, &smoothed, band, pixel_angle),
+        },
     }
 }
 
-/// The height above the support plane: the highest of `candidates` (the
-/// first `surface` of them the object's points, in `samples` order), with
-/// the plane's own uncertainty at the top point; a fitted shape's top where
-/// it gives one.
-fn height(
+/// The height above the support plane of the highest of `candidates` (the
+/// first `surface` of them the object's points, in `samples` order; for a
+/// `flat` top, which every candidate near the highest lies on, the median of
+/// those: see `straight_edge`, the highest alone overshoots by the largest
+/// noise of them), with
+/// the plane's own uncertainty at the top point, and that plane term (metres)
+/// for a fitted shape's top (see [`measure_size`]).
+fn top_height(
     candidates: &[Bounded],
     surface: usize,
     samples: &Samples,
     fit: &PlaneFit,
-    fit_d: Option<DiameterFit>,
     lower_bound: bool,
-) -> Result<SizeEstimate, SizeError> {
+    flat: bool,
+) -> Result<(SizeEstimate, f64), SizeError> {
     let (n, offset) = (fit.normal, fit.offset);
     let hc: Vec<Candidate> = candidates.iter().map(|c| c.along(&n, offset)).collect();
-    let Extreme { value: h, pixel: h_pixel, noise: h_noise, index: top } = extreme(&hc).ok_or(SizeError::NoPoints)?;
+    let highest = extreme(&hc).ok_or(SizeError::NoPoints)?;
+    let Extreme { value: h, pixel: h_pixel, noise: h_noise, index: top } = match flat {
+        true => straight_edge(&hc, 2.0 * highest.pixel + 4.0 * hc[highest.index].sigma).ok_or(SizeError::NoPoints)?,
+        false => highest,
+    };
     let top_x = candidates[top].x;
     let sampling = if top < surface { top_sampling(samples, &hc, top, h) } else { 0.0 };
     let h_pixel = h_pixel + sampling;
@@ -508,12 +554,7 @@ fn height(
         (d - n * n.dot(&d)).norm()
     };
     let plane_term = 3.0 * (fit.offset_sigma + fit.tilt_sigma * lateral);
-    // A sphere's top is in the eroded band when seen from low down: the
-    // fitted sphere gives it instead.
-    Ok(match fit_d.and_then(|d| d.height) {
-        Some((top, pixel, depth)) => SizeEstimate::new(top, pixel, depth + plane_term, lower_bound),
-        None => SizeEstimate::new(h, h_pixel, h_noise + plane_term, lower_bound),
-    })
+    Ok((SizeEstimate::new(h, h_pixel, h_noise + plane_term, lower_bound), plane_term))
 }
 
 /// A top point samples a curved top at pixel centres; the top between them is
@@ -584,8 +625,15 @@ const BAND_FLOOR_M: f64 = 5e-4;
 /// pixel whose centre sees the background.
 const BAND_FIRST: i64 = 1;
 
-/// The footprint rectangle of `candidates` on the plane `n·x + offset = 0`.
-fn footprint(candidates: &[Bounded], n: &Vector3<f64>, offset: f64, lower_bound: bool) -> Option<Footprint> {
+/// The footprint rectangle of `candidates` (the object's points, then from `surface` on its
+/// lifted outline) on the plane `n·x + offset = 0`.
+fn footprint(
+    candidates: &[Bounded],
+    surface: usize,
+    n: &Vector3<f64>,
+    offset: f64,
+    lower_bound: bool,
+) -> Option<Footprint> {
     let x = Vector3::x();
     let e1 = x - n * n.dot(&x);
     let e1 = if e1.norm() > 1e-6 { e1.normalize() } else { Vector3::y().cross(n).normalize() };
@@ -594,7 +642,22 @@ fn footprint(candidates: &[Bounded], n: &Vector3<f64>, offset: f64, lower_bound:
     let rect = min_area_rect(&flat)?;
     let along = e1 * rect.axis[0] + e2 * rect.axis[1];
     let across = n.cross(&along);
-    let side = |dir: &Vector3<f64>| extreme(&candidates.iter().map(|c| c.along(dir, 0.0)).collect::<Vec<_>>());
+    // Each side is a straight edge of the outline (a face's edge, or a vertical face whose
+    // outline projects onto it): the median of the lifted outline's candidates within twice
+    // the outermost's bounds of it, not the most outward of them (see `straight_edge`). A top
+    // face's points near its far edge approach it continuously, so they are not taken; without
+    // an outline point there, the outermost candidate.
+    let side = |dir: &Vector3<f64>| {
+        let c: Vec<Candidate> = candidates.iter().map(|c| c.along(dir, 0.0)).collect();
+        let top = extreme(&c)?;
+        let width = 2.0 * top.pixel + 4.0 * c[top.index].sigma;
+        let edge: Vec<Candidate> =
+            c[surface.min(c.len())..].iter().filter(|e| e.value >= top.value - width).copied().collect();
+        match straight_edge(&edge, width) {
+            Some(e) => Some(Extreme { value: e.value, pixel: top.pixel + width, noise: top.noise, index: top.index }),
+            None => Some(top),
+        }
+    };
     let (l_hi, l_lo, w_hi, w_lo) = (side(&along)?, side(&-along)?, side(&across)?, side(&-across)?);
     let on_plane = |p: [f64; 2]| e1 * p[0] + e2 * p[1] - n * offset;
     let corners = rect.corners().map(on_plane);

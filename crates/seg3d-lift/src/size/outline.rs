@@ -61,6 +61,8 @@ pub enum OutlineSource {
     Probability,
     /// The image border (the object may continue beyond it).
     ImageBorder,
+    /// A pixel edge where the mask was pulled in to a depth edge (see `depth_edges`).
+    DepthEdge,
 }
 
 /// One point of the outline.

@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{LiftError, Result};
 use crate::size::depth_noise::DepthNoise;
+use crate::size::size_calibration::SizeCalibration;
 
 /// How object sizes on their support plane are measured. Every field has a
 /// default, so `{}` is valid JSON.
@@ -49,6 +50,10 @@ pub struct SizeConfig {
     /// surface there by more than this (plus 3√2 σ(z)), and not on the
     /// support plane, marks the object as occluded. Default 0.01.
     pub occlusion_margin_m: f64,
+    /// The calibration that turns each size's stated bound into a calibrated interval (see
+    /// [`SizeCalibration`]); `None` (the default): the bound is stated as it is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<SizeCalibration>,
 }
 
 impl Default for SizeConfig {
@@ -66,6 +71,7 @@ impl Default for SizeConfig {
             surface_fit_radius_px: 3,
             probability_sigma: 0.02,
             occlusion_margin_m: 0.01,
+            calibration: None,
         }
     }
 }
@@ -102,6 +108,9 @@ impl SizeConfig {
         }
         if !(self.occlusion_margin_m.is_finite() && self.occlusion_margin_m >= 0.0) {
             return bad("size.occlusion_margin_m", self.occlusion_margin_m.to_string(), "a finite distance >= 0 m");
+        }
+        if let Some(c) = &self.calibration {
+            c.validate()?;
         }
         self.depth_noise.validate()
     }

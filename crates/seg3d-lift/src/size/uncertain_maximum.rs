@@ -60,6 +60,25 @@ pub(crate) fn extreme(candidates: &[Candidate]) -> Option<Extreme> {
     Some(Extreme { value: top.value, pixel, noise: noise_k(n) * sigma, index })
 }
 
+/// The position of a straight edge that many candidates measure, each within its pixel bound
+/// (the rays of one side of an upright cylinder's silhouette, all on its tangent ruling): the
+/// median of the candidates within `width` of the largest. The largest alone is the most
+/// outward error of them all: a binary mask's edge rows are each up to half a pixel off, and
+/// the largest of a side's many rows is about half a pixel out, so a diameter taken between
+/// two such maxima is about a pixel too wide. With every candidate at most the true edge `E`
+/// plus its bound `b`, the largest is within `b` of `E` and those taken at least
+/// `E - b - width`: the median is within `b + width` (`pixel`; no noise term, the candidates
+/// here are rays).
+pub(crate) fn straight_edge(candidates: &[Candidate], width: f64) -> Option<Extreme> {
+    let top = extreme(candidates)?;
+    let mut near: Vec<f64> =
+        candidates.iter().filter(|c| c.value.is_finite() && c.value >= top.value - width).map(|c| c.value).collect();
+    near.sort_by(f64::total_cmp);
+    let m = near.len() / 2;
+    let value = if near.len() % 2 == 1 { near[m] } else { (near[m - 1] + near[m]) / 2.0 };
+    Some(Extreme { value, pixel: top.pixel + width, noise: top.noise, index: top.index })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -75,6 +94,22 @@ mod tests {
         assert_eq!(e.pixel, 0.05);
         assert!(extreme(&[]).is_none());
         assert!(extreme(&[c(f64::NAN, 0.0)]).is_none());
+    }
+
+    #[test]
+    fn a_straight_edge_is_the_median_near_the_largest() {
+        // 200 rows of one edge at 10.0, each quantised to within ±0.5 (a binary mask): the
+        // largest is about 10.5, the median of those within 1.0 of it about 10.0.
+        let c: Vec<Candidate> = (0..200)
+            .map(|i| Candidate { value: 10.0 + ((i * 37) % 100) as f64 / 100.0 - 0.5, pixel: 0.5, sigma: 0.0 })
+            .chain([Candidate { value: 7.0, pixel: 0.5, sigma: 0.0 }])
+            .collect();
+        let top = extreme(&c).unwrap();
+        let e = straight_edge(&c, 1.0).unwrap();
+        assert!(top.value > 10.45, "{}", top.value);
+        assert!((e.value - 10.0).abs() < 0.02, "{}", e.value);
+        assert_eq!((e.pixel, e.index), (1.5, top.index));
+        assert!(straight_edge(&[], 1.0).is_none());
     }
 
     #[test]
