@@ -72,3 +72,73 @@ pub(crate) fn pull_in_to_depth_edges(outline: &mut Outline, z_at: impl Fn(i64, i
     }
     moved
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::size::outline::trace_outline;
+    use seg3d_core::Mask;
+
+    /// A 20 x 12 image: an object at 1.0 m in columns 5..=12 against a wall at 1.5 m, resting on
+    /// a floor at 1.0 m below row 9 (no depth step there); a mask of columns 3..=14, rows 2..=9.
+    fn scene(hole: Option<(i64, i64)>) -> (Outline, impl Fn(i64, i64) -> Option<f64>) {
+        let mask: Vec<bool> =
+            (0..12).flat_map(|v| (0..20).map(move |u| (3..=14).contains(&u) && (2..=9).contains(&v))).collect();
+        let outline = trace_outline(&Mask::new(20, 12, mask).unwrap(), 0.02);
+        let z = move |u: i64, v: i64| -> Option<f64> {
+            if !(0..20).contains(&u) || !(0..12).contains(&v) || Some((u, v)) == hole {
+                return None;
+            }
+            Some(if (5..=12).contains(&u) || v >= 9 { 1.0 } else { 1.5 })
+        };
+        (outline, z)
+    }
+
+    #[test]
+    fn a_mask_past_a_depth_edge_is_pulled_in_and_stays_where_there_is_none() {
+        let (mut outline, z) = scene(None);
+        let moved = pull_in_to_depth_edges(&mut outline, z);
+        for p in &outline.points {
+            let side = p.normal[0] != 0.0;
+            if side && p.inside[1] < 9 {
+                // Left and right sides: two columns of wall inside the mask, the edge at the
+                // object's own columns (5 and 12), half a pixel out.
+                let want = if p.normal[0] < 0.0 { 4.5 } else { 12.5 };
+                assert_eq!(
+                    (p.u, p.source, p.localisation_px),
+                    (want, OutlineSource::DepthEdge, PIXEL_EDGE_PX),
+                    "{p:?}"
+                );
+            } else {
+                // The floor's row and the top and bottom edges have no step across them.
+                assert_ne!(p.source, OutlineSource::DepthEdge, "{p:?}");
+            }
+        }
+        assert_eq!(moved, 2 * 7, "two sides of seven rows (2..=8) moved");
+    }
+
+    #[test]
+    fn a_hole_counts_as_background_and_the_reach_is_bounded() {
+        // The mask's left edge pixel (3, 4) has no depth: it is the sensor's shadow.
+        let (mut outline, z) = scene(Some((3, 4)));
+        pull_in_to_depth_edges(&mut outline, z);
+        let p = outline
+            .points
+            .iter()
+            .find(|p| p.inside == [5, 4] && p.normal == [-1.0, 0.0])
+            .expect("moved in to column 5");
+        assert_eq!(p.outside, Some([4, 4]));
+        // A spill of REACH_PX pixels is pulled in whole; one wider is not seen as one (the
+        // nearest pixels inside it are the wall too) and stays.
+        for (object_from, want) in [(1 + REACH_PX as i64, 1 + REACH_PX as u32), (2 + REACH_PX as i64, 1)] {
+            let mask: Vec<bool> = (0..4).flat_map(|_| (0..12).map(|u| u >= 1)).collect();
+            let mut outline = trace_outline(&Mask::new(12, 4, mask).unwrap(), 0.02);
+            let z = |u: i64, v: i64| {
+                ((0..12).contains(&u) && (0..4).contains(&v)).then_some(if u >= object_from { 1.0 } else { 2.0 })
+            };
+            pull_in_to_depth_edges(&mut outline, z);
+            let left = outline.points.iter().find(|p| p.normal == [-1.0, 0.0] && p.inside[1] == 1).unwrap();
+            assert_eq!(left.inside, [want, 1], "object from column {object_from}: {left:?}");
+        }
+    }
+}
