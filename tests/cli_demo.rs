@@ -181,3 +181,75 @@ fn one_measured_size_everywhere() {
     let note = b.eval("document.getElementById('note').textContent");
     assert!(note.as_str().unwrap().contains("coordinates in the camera frame"), "{note}");
 }
+
+/// `--calibrate-sizes` writes the split-conformal factors of its scenes' ratios |error| / bound;
+/// a run with that calibration states each size's ± as the factor times its bound, labelled a
+/// 90 % interval; the shipped model's calibration beside its weights is the default, not for
+/// the true masks, and `--no-size-calibration` states the bound. A calibration file is never
+/// overwritten without --force, and a broken one is refused by name.
+#[test]
+fn a_size_calibration_turns_the_bound_into_the_stated_interval() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cal = tmp.path().join("cal.json");
+    let scenes = ["--seed", "9300", "--index", "0", "--scenes", "3"];
+    let run = |name: &str, extra: &[&str]| -> Value {
+        let out = tmp.path().join(name);
+        let out_s = s(&out);
+        let mut args = vec!["demo", "--out", &out_s];
+        args.extend_from_slice(&scenes);
+        args.extend_from_slice(extra);
+        let o = seg3d(&args);
+        ok(&o);
+        json(&out.join("demo.json"))
+    };
+    let bound = run("bound", &["--no-size-calibration", "--calibrate-sizes", &s(&cal)]);
+    assert!(bound["interval_level"].is_null(), "{}", bound["interval_level"]);
+    // The factors, recomputed here from demo.json's rows: unoccluded, by the detection's class.
+    let mut ratios: [Vec<f64>; 3] = Default::default();
+    let rows: Vec<&Value> = bound["objects"].as_array().unwrap().iter().filter(|r| r["bound_mm"].is_array()).collect();
+    assert!(!rows.is_empty());
+    for r in &rows {
+        assert_eq!(triple(&r["uncertainty_mm"]), triple(&r["bound_mm"]), "without a calibration the ± is the bound");
+        if f(&r["occlusion"]) <= 0.01 && !r["truncated"].as_bool().unwrap() {
+            let (e, b) = (triple(&r["error_mm"]), triple(&r["bound_mm"]));
+            for k in 0..3 {
+                ratios[k].push(e[k].abs() / b[k]);
+            }
+        }
+    }
+    let c = json(&cal);
+    assert_eq!(f(&c["level"]), 0.9);
+    for (k, mut r) in ratios.into_iter().enumerate() {
+        r.sort_by(f64::total_cmp);
+        let rank = ((r.len() + 1) as f64 * 0.9).ceil() as usize;
+        let want = r[rank.min(r.len()) - 1];
+        assert_eq!(f(&c["pooled"]["factors"][k]), want, "pooled factor {k} of {} ratios", r.len());
+        assert_eq!(c["pooled"]["measurements"][k].as_u64(), Some(r.len() as u64));
+    }
+    // Three scenes give every class fewer than 20 measurements: each takes the pooled factors.
+    let with = run("with", &["--size-calibration", &s(&cal)]);
+    assert_eq!(f(&with["interval_level"]), 0.9);
+    let pooled = triple(&c["pooled"]["factors"]);
+    for r in with["objects"].as_array().unwrap().iter().filter(|r| r["bound_mm"].is_array()) {
+        let (u, b) = (triple(&r["uncertainty_mm"]), triple(&r["bound_mm"]));
+        for k in 0..3 {
+            assert!((u[k] - pooled[k] * b[k]).abs() <= 1e-9 * u[k].abs().max(1.0), "{r}");
+        }
+    }
+    // The shipped model's own calibration is the default; the true masks are not the model's.
+    let shipped = run("shipped", &[]);
+    assert_eq!(f(&shipped["interval_level"]), 0.9);
+    let truth = run("truth", &["--true-masks"]);
+    assert!(truth["interval_level"].is_null());
+    // Never overwritten without --force; a broken file is refused by name.
+    let out = tmp.path().join("again");
+    let o = seg3d(&["demo", "--scenes", "1", "--out", &s(&out), "--calibrate-sizes", &s(&cal)]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cal.json"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(json(&cal), c, "the calibration was changed");
+    std::fs::write(&cal, "{\"level\": 0.9}").unwrap();
+    let o = seg3d(&["demo", "--scenes", "1", "--out", &s(&out), "--size-calibration", &s(&cal)]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("cal.json") && err.contains("not a seg3d size calibration"), "{err}");
+}

@@ -3,18 +3,19 @@
 //! paper's own setting, beside the paper's figures; `--tabletop` for the small tabletop scenes
 //! at 1-3 m.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::cli::exit_codes::EXIT_OK;
 use clap::Args;
-use seg3d::demo::{DetectionCounts, ErrorSummary, FalseDetection, ObjectRow, SceneScore};
+use seg3d::demo::{ClassCoverage, DetectionCounts, ErrorSummary, FalseDetection, ObjectRow, SceneScore};
 use seg3d::outputs::{self, CloudFormat, CloudOptions, DetectionRecord};
 use seg3d::pipeline::{Timings, ms};
 use seg3d::synth::Preset;
 use seg3d::{Backend, Error, Frame, Pipeline, Result, inputs, models};
 use seg3d_core::Instances;
-use seg3d_lift::{LiftConfig, LiftedFrame, OutlierFilter, lift_frame};
+use seg3d_lift::{LiftConfig, LiftedFrame, OutlierFilter, SizeCalibration, lift_frame};
 use seg3d_synth::{GroundTruth, SizeMode};
 
 use super::flags::{DepthFlags, DetectorFlags, ModelFlags, parse_backend, parse_count_range, parse_size};
@@ -88,6 +89,17 @@ pub struct DemoArgs {
     score_thresh: f32,
     #[command(flatten)]
     depth_flags: DepthFlags,
+    /// Write the size calibration of these scenes to FILE (refused if it exists, unless
+    /// --force): per class and dimension, the factor that makes each size's bound the interval
+    /// that held 90 % of these unoccluded objects' true sizes (split-conformal). Name it
+    /// `<weights>.size-calibration.json` beside the weights for `seg3d run`, `map` and `demo` to
+    /// use it by default; calibrate on scenes of their own (other seeds than the figures').
+    #[arg(long, value_name = "FILE", conflicts_with = "true_masks")]
+    calibrate_sizes: Option<PathBuf>,
+    /// With --calibrate-sizes: pool the unoccluded objects of these earlier runs' demo.json
+    /// (of the same model and sensor) with this run's.
+    #[arg(long, value_name = "DEMO_JSON", num_args = 1.., requires = "calibrate_sizes")]
+    calibrate_with: Vec<PathBuf>,
     /// Write into an existing output folder, replacing seg3d's files there.
     #[arg(long)]
     force: bool,
@@ -115,9 +127,23 @@ struct SceneRun {
 
 pub fn demo(a: DemoArgs) -> Result<u8> {
     let paper = a.paper || !a.tabletop;
-    let lift_config = a.depth_flags.lift_config()?;
     outputs::check_output_dir(&a.out, a.force)?;
     let weights = demo_weights(&a, paper)?;
+    // The true masks are not the model's: its size calibration does not apply to them.
+    let lift_config =
+        if a.true_masks { a.depth_flags.lift_config()? } else { a.depth_flags.lift_config_for(&weights)? };
+    if let Some(path) = &a.calibrate_sizes
+        && path.exists()
+        && !a.force
+    {
+        return Err(Error::invalid_option(format!(
+            "{} already exists; pass --force to replace it, or name another --calibrate-sizes file",
+            path.display()
+        )));
+    }
+    // Earlier runs to pool, read before the scenes run so that a bad file fails fast.
+    let earlier: Vec<_> =
+        a.calibrate_with.iter().map(|p| seg3d::demo::calibration_samples_of_report(p)).collect::<Result<_>>()?;
     let count = a.scenes.unwrap_or(if paper { 10 } else { 1 });
     if count == 0 {
         return Err(Error::invalid_option("--scenes 0: run at least one scene"));
@@ -171,6 +197,29 @@ pub fn demo(a: DemoArgs) -> Result<u8> {
     print_timings(&first_timings);
     let report = demo_report(&a, &weights, &lift_config, first_detections, &scenes, &all);
     outputs::write_json(&a.out.join("demo.json"), &report)?;
+    if let Some(path) = &a.calibrate_sizes {
+        let on = format!(
+            "{}: {} scenes of seed {} from index {}, sizes {}, noise {}",
+            weights.file_name().map_or_else(|| weights.display().to_string(), |n| n.to_string_lossy().into()),
+            scenes.len(),
+            a.seed,
+            a.index,
+            match (a.sizes, paper) {
+                (Some(SizesArg::Paper), _) | (None, true) => "paper",
+                (Some(SizesArg::Random), _) | (None, false) => "random",
+            },
+            if a.no_noise { "off" } else { "on" }
+        );
+        let mut samples = seg3d::demo::calibration_samples(&all);
+        let mut on = vec![on];
+        for (s, what) in earlier {
+            samples.extend(s);
+            on.push(what);
+        }
+        let calibration = SizeCalibration::from_samples(CALIBRATION_LEVEL, on.join("; "), &samples)?;
+        seg3d::size_calibrations::write(path, &calibration, a.force)?;
+        eprintln!("wrote the size calibration of {} measurements to {}", samples.len(), path.display());
+    }
     eprintln!("wrote {} files and demo.json to {}", written, a.out.display());
     Ok(EXIT_OK)
 }
@@ -345,6 +394,17 @@ fn print_summary(a: &DemoArgs, paper: bool, weights: &Path, scenes: &[SceneRows]
         print!("{}", ErrorSummary::line("unoccluded", ErrorSummary::of(all, ObjectRow::unoccluded)));
         print!("{}", ErrorSummary::line("occluded or truncated", ErrorSummary::of(all, |r| !r.unoccluded())));
     }
+    let interval = match interval_level(all) {
+        Some(level) => format!("calibrated {:.0} % interval", level * 100.0),
+        None => "bound".to_string(),
+    };
+    let coverage: Vec<String> = ClassCoverage::by_class(all)
+        .iter()
+        .filter_map(|(class, c)| Some(format!("{class} {}/{} ({:.0} %)", c.within, c.errors, c.share()? * 100.0)))
+        .collect();
+    if !coverage.is_empty() {
+        println!("unoccluded W and H errors within the stated ± ({interval}): {}", coverage.join(", "));
+    }
     if paper {
         println!("the paper's Table 2 beside seg3d's (unoccluded objects of {} scenes, {masks_what}):", scenes.len());
         print!("{}", seg3d::demo::paper_table(all));
@@ -365,6 +425,10 @@ struct DemoReport<'a> {
     unoccluded_share: f64,
     unoccluded: Option<ErrorSummary>,
     occluded: Option<ErrorSummary>,
+    /// The level of the calibrated interval the ± is; `None`: the ± is the bound.
+    interval_level: Option<f64>,
+    /// Per true class: unoccluded W and H errors within the ±.
+    coverage: BTreeMap<String, ClassCoverage>,
     /// Objects matched and detections matched to none, every scene together.
     counts: DetectionCounts,
     recall: Option<f64>,
@@ -396,6 +460,8 @@ fn demo_report<'a>(
         unoccluded_share: seg3d::demo::UNOCCLUDED_SHARE,
         unoccluded: ErrorSummary::of(all, ObjectRow::unoccluded),
         occluded: ErrorSummary::of(all, |r| !r.unoccluded()),
+        interval_level: interval_level(all),
+        coverage: ClassCoverage::by_class(all),
         counts,
         recall: counts.recall(),
         precision: counts.precision(),
@@ -403,4 +469,13 @@ fn demo_report<'a>(
         scenes,
         objects: all,
     }
+}
+
+/// The share a size calibration's intervals are calibrated to.
+const CALIBRATION_LEVEL: f64 = 0.9;
+
+/// The calibrated level of the rows' ± (the lifting's size calibration, the same for every
+/// row); `None` where the ± is the bound.
+fn interval_level(rows: &[ObjectRow]) -> Option<f64> {
+    rows.iter().find_map(|r| r.interval_level)
 }

@@ -2,7 +2,7 @@
 //! [`ModelFlags`]), how depth is lifted ([`DepthFlags`]) and where clouds go ([`OutFlags`]),
 //! with their conversions to the library's options.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::{Args, ValueEnum};
@@ -86,6 +86,15 @@ pub struct DepthFlags {
     /// Half-width of the mean-band filter, metres (default 0.3).
     #[arg(long, value_name = "M")]
     pub band: Option<f32>,
+    /// A size calibration (`seg3d demo --calibrate-sizes` makes one): each measured size's ±
+    /// becomes its calibrated 90 % interval. Default: the weights file's own
+    /// (`<weights>.size-calibration.json` beside it), if it has one.
+    #[arg(long, value_name = "FILE", conflicts_with = "no_size_calibration")]
+    pub size_calibration: Option<PathBuf>,
+    /// State each size's ± as the bound from the outline and the depth noise, even where the
+    /// weights have a size calibration.
+    #[arg(long)]
+    pub no_size_calibration: bool,
 }
 
 #[derive(Args, Debug)]
@@ -212,9 +221,22 @@ impl DetectorFlags {
 }
 
 impl DepthFlags {
-    /// The lifting options these flags give.
+    /// [`DepthFlags::lift_config`] for masks of the model `weights`: with the size calibration
+    /// beside them unless --size-calibration or --no-size-calibration says otherwise.
+    pub fn lift_config_for(&self, weights: &Path) -> Result<LiftConfig> {
+        let mut c = self.lift_config()?;
+        if self.size_calibration.is_none() && !self.no_size_calibration {
+            c.size.calibration = seg3d::size_calibrations::for_weights(weights)?;
+        }
+        Ok(c)
+    }
+
+    /// The lifting options these flags give (a size calibration only from --size-calibration).
     pub fn lift_config(&self) -> Result<LiftConfig> {
         let mut c = LiftConfig::default();
+        if let Some(path) = &self.size_calibration {
+            c.size.calibration = Some(seg3d::size_calibrations::read(path)?);
+        }
         if let Some(e) = self.erode {
             c.erosion_px = e;
         }

@@ -210,9 +210,9 @@ impl MapArgs {
 
     /// The detector, loaded, unless --labels gives the masks.
     pub(super) fn pipeline(&self) -> Result<Option<Pipeline>> {
-        let lift = self.depth_flags.lift_config()?;
         Ok(match &self.weights {
             Some(w) => {
+                let lift = self.depth_flags.lift_config_for(w)?;
                 let flags = ModelFlags {
                     weights: w.clone(),
                     detector: self.detector.clone(),
@@ -237,7 +237,10 @@ pub(super) fn map_sequence(
 ) -> Result<seg3d::map_outputs::MapSummary> {
     let config = a.config();
     config.validate()?;
-    let lift = a.depth_flags.lift_config()?;
+    let lift = match &a.weights {
+        Some(w) => a.depth_flags.lift_config_for(w)?,
+        None => a.depth_flags.lift_config()?,
+    };
     let camera = inputs::read_camera(&input.camera)?;
     let frames = &input.frames;
     let poses = PoseSources::load(Some(&input.poses), None, a.max_time_difference_s)?;

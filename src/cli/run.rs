@@ -136,7 +136,7 @@ impl RunInputs {
 /// The plain run: every frame of the arguments into the output folder
 /// ([`run_units::run`](super::run_units::run) decides between this and a run by units).
 pub fn run(a: RunArgs) -> Result<u8> {
-    let lift_config = a.depth_flags.lift_config()?;
+    let lift_config = a.depth_flags.lift_config_for(&a.model.weights)?;
     let run = RunInputs::of(&a)?;
     // A single frame (and its pose) is read before the (slow) model load, so that a bad file
     // fails fast.

@@ -142,7 +142,7 @@ fn run_units(a: &RunArgs, shard: Shard) -> Result<u8> {
             ")"
         ]));
     }
-    let lift_config = a.depth_flags.lift_config()?;
+    let lift_config = a.depth_flags.lift_config_for(&a.model.weights)?;
     let (inputs, units) = units(a)?;
     let model_digest = file_digest(&a.model.weights)?;
     let options_digest = sha256_hex(options_text(a).as_bytes());

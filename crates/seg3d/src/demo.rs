@@ -18,7 +18,7 @@
 use std::path::Path;
 
 use seg3d_core::Instances;
-use seg3d_lift::LiftedFrame;
+use seg3d_lift::{CalibrationSample, LiftedFrame};
 use seg3d_synth::{GroundTruth, ObjectClass};
 use serde::Serialize;
 
@@ -57,9 +57,14 @@ pub struct ObjectRow {
     /// Measured width, height, depth, millimetres: the gravity-aligned size
     /// (`ObjectSize::measured`).
     pub measured_mm: Option<[f64; 3]>,
-    /// The stated uncertainty of each, millimetres (bound on the error from the outline's
-    /// localisation and the depth noise).
+    /// The stated uncertainty of each, millimetres: the calibrated interval with a size
+    /// calibration, else `bound_mm`.
     pub uncertainty_mm: Option<[f64; 3]>,
+    /// The bound on each error from the outline's localisation and the depth noise,
+    /// millimetres (what a size calibration scales).
+    pub bound_mm: Option<[f64; 3]>,
+    /// The level of the calibrated interval `uncertainty_mm` is (with a size calibration).
+    pub interval_level: Option<f64>,
     /// seg3d-lift flagged the size as a lower bound (truncated or occluded).
     pub lower_bound: Option<bool>,
     /// Measured minus true, millimetres.
@@ -317,6 +322,8 @@ fn object_rows(gt: &GroundTruth, matched: &[Option<(usize, f64)>], lifted: &Lift
                 points: None,
                 measured_mm: None,
                 uncertainty_mm: None,
+                bound_mm: None,
+                interval_level: None,
                 lower_bound: None,
                 error_mm: None,
                 error_px: None,
@@ -341,11 +348,13 @@ fn object_rows(gt: &GroundTruth, matched: &[Option<(usize, f64)>], lifted: &Lift
                     row.visible_box_mm = Some(got.map(|v| v * 1e3));
                 }
                 match inst.size.as_ref().map(|s| (s, s.measured())) {
-                    Some((_, Some(m))) => {
+                    Some((size, Some(m))) => {
                         let got = m.whd_mm;
                         let err = [0, 1, 2].map(|k| got[k] - true_m[k] * 1e3);
                         row.measured_mm = Some(got);
                         row.uncertainty_mm = Some(m.uncertainty_mm);
+                        row.bound_mm = size.measured_bound().map(|b| b.uncertainty_mm);
+                        row.interval_level = m.interval_level;
                         row.lower_bound = Some(m.lower_bound);
                         row.error_mm = Some(err);
                         row.error_px = Some(err.map(|v| v * 1e-3 * fx / z));
@@ -440,6 +449,118 @@ impl ErrorSummary {
                 s.objects, s.median_mm, s.median_px, s.p90_mm, s.p90_px, s.within_uncertainty, s.errors
             ),
         }
+    }
+}
+
+/// The calibration samples of `rows`: every measured dimension (width, height, depth) of the
+/// unoccluded objects, keyed by the class of the detection matched to each (the class the
+/// lifting sees), with its error and its bound.
+pub fn calibration_samples(rows: &[ObjectRow]) -> Vec<CalibrationSample> {
+    rows.iter()
+        .filter(|r| r.unoccluded())
+        .filter_map(|r| Some((r.detected_class.clone()?, r.error_mm?, r.bound_mm?)))
+        .flat_map(|(class_name, e, b)| {
+            (0..3).map(move |dimension| CalibrationSample {
+                class_name: class_name.clone(),
+                dimension,
+                error_mm: e[dimension],
+                bound_mm: b[dimension],
+            })
+        })
+        .collect()
+}
+
+/// The calibration samples of an earlier run's `demo.json` at `path` (its `objects`, as
+/// [`calibration_samples`] takes them), and what that run was.
+pub fn calibration_samples_of_report(path: &Path) -> Result<(Vec<CalibrationSample>, String)> {
+    #[derive(serde::Deserialize)]
+    struct Row {
+        class: String,
+        detected_class: Option<String>,
+        occlusion: f64,
+        truncated: bool,
+        error_mm: Option<[f64; 3]>,
+        bound_mm: Option<[f64; 3]>,
+    }
+    #[derive(serde::Deserialize)]
+    struct Report {
+        weights: Option<String>,
+        noise: bool,
+        scenes: Vec<serde_json::Value>,
+        objects: Vec<Row>,
+    }
+    crate::inputs::exists(path, "demo report")?;
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(format!("{}: {e}", path.display())))?;
+    let report: Report = serde_json::from_str(&text).map_err(|e| {
+        Error::input(format!(
+            "{} is not a demo.json with measurement bounds ({e}); make it with this seg3d's `seg3d demo`",
+            path.display()
+        ))
+    })?;
+    let rows: Vec<ObjectRow> = report
+        .objects
+        .into_iter()
+        .map(|r| ObjectRow {
+            id: 0,
+            class: r.class,
+            distance_m: 0.0,
+            visible_px: 0,
+            true_mm: [0.0; 3],
+            instance: None,
+            detected_class: r.detected_class,
+            score: None,
+            mask_iou: None,
+            occlusion: r.occlusion,
+            truncated: r.truncated,
+            points: None,
+            measured_mm: None,
+            uncertainty_mm: None,
+            bound_mm: r.bound_mm,
+            interval_level: None,
+            lower_bound: None,
+            error_mm: r.error_mm,
+            error_px: None,
+            visible_box_mm: None,
+            size_error: None,
+        })
+        .collect();
+    let what = format!(
+        "{}: {} scenes, noise {}",
+        report.weights.as_deref().map_or("true masks".into(), |w| Path::new(w)
+            .file_name()
+            .map_or_else(|| w.to_string(), |n| n.to_string_lossy().into_owned())),
+        report.scenes.len(),
+        if report.noise { "on" } else { "off" }
+    );
+    Ok((calibration_samples(&rows), what))
+}
+
+/// Of the unoccluded objects of each (true) class, how many width and height errors fell within
+/// the stated ± and how many there were.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ClassCoverage {
+    /// W and H errors within the ±.
+    pub within: usize,
+    /// W and H errors counted.
+    pub errors: usize,
+}
+
+impl ClassCoverage {
+    /// Per true class name, over the unoccluded rows with a measured size.
+    pub fn by_class(rows: &[ObjectRow]) -> std::collections::BTreeMap<String, ClassCoverage> {
+        let mut by = std::collections::BTreeMap::<String, ClassCoverage>::new();
+        for r in rows.iter().filter(|r| r.unoccluded()) {
+            let (Some(e), Some(u)) = (r.error_mm, r.uncertainty_mm) else { continue };
+            let c = by.entry(r.class.clone()).or_default();
+            c.errors += 2;
+            c.within += (0..2).filter(|&k| e[k].abs() <= u[k]).count();
+        }
+        by
+    }
+
+    /// `within / errors`; `None` without errors.
+    pub fn share(&self) -> Option<f64> {
+        (self.errors > 0).then(|| self.within as f64 / self.errors as f64)
     }
 }
 

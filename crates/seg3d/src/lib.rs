@@ -24,6 +24,7 @@ pub mod outputs;
 pub mod pipeline;
 pub mod render;
 pub mod sharding;
+pub mod size_calibrations;
 pub mod size_figure;
 pub mod synth;
 pub mod unit_outputs;
