@@ -166,7 +166,9 @@ impl MapObject {
         }
         if let Some(size) = &l.size {
             self.plane.add(&size.support_plane, t);
-            if let Some(m) = size.measured().filter(|m| !m.lower_bound) {
+            // The single-frame bound, not a calibrated interval: the spread's first views take
+            // half of it as one view's standard deviation.
+            if let Some(m) = size.measured_bound().filter(|m| !m.lower_bound) {
                 self.spread.add(m.whd_mm, m.uncertainty_mm);
                 self.whole_views += 1;
             }

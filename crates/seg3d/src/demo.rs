@@ -80,8 +80,13 @@ pub struct ObjectRow {
 impl ObjectRow {
     /// Neither occluded (at most [`UNOCCLUDED_SHARE`] hidden: antialiased edges) nor truncated.
     pub fn unoccluded(&self) -> bool {
-        self.occlusion <= UNOCCLUDED_SHARE && !self.truncated
+        is_unoccluded(self.occlusion, self.truncated)
     }
+}
+
+/// At most [`UNOCCLUDED_SHARE`] hidden and not truncated.
+fn is_unoccluded(occlusion: f64, truncated: bool) -> bool {
+    occlusion <= UNOCCLUDED_SHARE && !truncated
 }
 
 /// Largest hidden share of an object counted as unoccluded.
@@ -456,9 +461,15 @@ impl ErrorSummary {
 /// unoccluded objects, keyed by the class of the detection matched to each (the class the
 /// lifting sees), with its error and its bound.
 pub fn calibration_samples(rows: &[ObjectRow]) -> Vec<CalibrationSample> {
-    rows.iter()
-        .filter(|r| r.unoccluded())
-        .filter_map(|r| Some((r.detected_class.clone()?, r.error_mm?, r.bound_mm?)))
+    samples_of(rows.iter().map(|r| (r.unoccluded(), r.detected_class.clone(), r.error_mm, r.bound_mm)))
+}
+
+/// Of rows `(unoccluded, detected class, error, bound)`, the calibration samples.
+fn samples_of(
+    rows: impl Iterator<Item = (bool, Option<String>, Option<[f64; 3]>, Option<[f64; 3]>)>,
+) -> Vec<CalibrationSample> {
+    rows.filter(|r| r.0)
+        .filter_map(|(_, class, e, b)| Some((class?, e?, b?)))
         .flat_map(|(class_name, e, b)| {
             (0..3).map(move |dimension| CalibrationSample {
                 class_name: class_name.clone(),
@@ -475,7 +486,6 @@ pub fn calibration_samples(rows: &[ObjectRow]) -> Vec<CalibrationSample> {
 pub fn calibration_samples_of_report(path: &Path) -> Result<(Vec<CalibrationSample>, String)> {
     #[derive(serde::Deserialize)]
     struct Row {
-        class: String,
         detected_class: Option<String>,
         occlusion: f64,
         truncated: bool,
@@ -497,42 +507,21 @@ pub fn calibration_samples_of_report(path: &Path) -> Result<(Vec<CalibrationSamp
             path.display()
         ))
     })?;
-    let rows: Vec<ObjectRow> = report
+    let rows = report
         .objects
         .into_iter()
-        .map(|r| ObjectRow {
-            id: 0,
-            class: r.class,
-            distance_m: 0.0,
-            visible_px: 0,
-            true_mm: [0.0; 3],
-            instance: None,
-            detected_class: r.detected_class,
-            score: None,
-            mask_iou: None,
-            occlusion: r.occlusion,
-            truncated: r.truncated,
-            points: None,
-            measured_mm: None,
-            uncertainty_mm: None,
-            bound_mm: r.bound_mm,
-            interval_level: None,
-            lower_bound: None,
-            error_mm: r.error_mm,
-            error_px: None,
-            visible_box_mm: None,
-            size_error: None,
-        })
-        .collect();
+        .map(|r| (is_unoccluded(r.occlusion, r.truncated), r.detected_class, r.error_mm, r.bound_mm));
+    let samples = samples_of(rows);
     let what = format!(
-        "{}: {} scenes, noise {}",
+        "{}: {} scenes of seed {}, noise {}",
         report.weights.as_deref().map_or("true masks".into(), |w| Path::new(w)
             .file_name()
             .map_or_else(|| w.to_string(), |n| n.to_string_lossy().into_owned())),
         report.scenes.len(),
+        report.scenes.first().and_then(|s| s["seed"].as_u64()).map_or("?".into(), |s| s.to_string()),
         if report.noise { "on" } else { "off" }
     );
-    Ok((calibration_samples(&rows), what))
+    Ok((samples, what))
 }
 
 /// Of the unoccluded objects of each (true) class, how many width and height errors fell within
