@@ -87,6 +87,9 @@ pub struct DemoArgs {
     /// Minimum detection score.
     #[arg(long, value_name = "X", default_value_t = 0.5)]
     score_thresh: f32,
+    /// PointRend subdivision steps (default: the model's; each doubles the mask's side per box).
+    #[arg(long, value_name = "N", conflicts_with = "true_masks")]
+    subdivision_steps: Option<usize>,
     #[command(flatten)]
     depth_flags: DepthFlags,
     /// Write the size calibration of these scenes to FILE (refused if it exists, unless
@@ -266,7 +269,7 @@ fn demo_detector(a: &DemoArgs) -> DetectorFlags {
         backend: a.backend,
         device: a.device.clone(),
         score_thresh: Some(a.score_thresh),
-        subdivision_steps: None,
+        subdivision_steps: a.subdivision_steps,
         min_size: None,
         max_size: None,
     }
