@@ -177,6 +177,15 @@ impl Pipeline {
         let t0 = Instant::now();
         let instances = self.detect(frame)?;
         let detect_ms = ms(t0);
+        let mut res = self.lift(frame, instances)?;
+        res.timings.detect_ms = detect_ms;
+        Ok(res)
+    }
+
+    /// Lifts the `instances` that [`Self::detect`] found in `frame`: the second half of
+    /// [`Self::process`], for a caller that detects the next frame meanwhile (`detect_ms` is
+    /// left at 0 for it to fill in).
+    pub fn lift(&self, frame: &Frame, instances: Instances) -> Result<FrameResult> {
         let t1 = Instant::now();
         // After a panic while lifting (a bug, caught by a server) the cached lifter may be half
         // updated: it is dropped and built again.
@@ -192,7 +201,7 @@ impl Pipeline {
         let lifted =
             lifter.as_mut().expect("set above").lift(&frame.depth, Some(frame.color.view()), instances.as_slice())?;
         let lift_ms = ms(t1);
-        Ok(FrameResult { instances, lifted, timings: Timings { detect_ms, lift_ms, ..Timings::default() } })
+        Ok(FrameResult { instances, lifted, timings: Timings { lift_ms, ..Timings::default() } })
     }
 }
 
