@@ -1,8 +1,10 @@
-//! Many frames or images with one model load: the loop of `run` and `detect` over a set, with
-//! the progress bar, failed items reported and skipped, the one COCO results file of the set,
-//! and the exit code.
+//! Many frames or images with one model load: the loop of `run` and `detect` over a set (for
+//! `run`, the next frame read and detected while one is lifted and written), with the progress
+//! bar, failed items reported and skipped, the one COCO results file of the set, and the exit
+//! code.
 
 use std::cell::RefCell;
+use std::convert::Infallible;
 use std::path::Path;
 use std::time::Instant;
 
@@ -10,6 +12,7 @@ use crate::cli::exit_codes::{EXIT_OK, EXIT_SOME_FRAMES_FAILED};
 use seg3d::{Error, Result, outputs};
 
 use super::errors::describe;
+use super::pipelined::{self, Overlap};
 use super::progress::Progress;
 
 /// The COCO results of a set, gathered by its steps, and where they go: `out/results.json` when
@@ -42,13 +45,29 @@ pub fn for_each(
     mut step: impl FnMut(usize) -> Result<String>,
     results: ResultsFile<'_>,
 ) -> Result<u8> {
+    for_each_staged(names, what, Overlap::Sequential, |_| (), |i, ()| step(i), results)
+}
+
+/// [`for_each`] with each item's step in two stages, `front(i)` then `back(i, its value)`,
+/// the front of the next item running during the back of this one when `overlap` says so
+/// ([`pipelined::run`]): the messages, results and exit code are those of the step
+/// `back(i, front(i))` run item after item.
+pub fn for_each_staged<A: Send>(
+    names: &[String],
+    what: &str,
+    overlap: Overlap,
+    front: impl Fn(usize) -> A + Sync,
+    mut back: impl FnMut(usize, A) -> Result<String>,
+    results: ResultsFile<'_>,
+) -> Result<u8> {
     let out = results.out;
     let n = names.len();
     let mut failed: Vec<(String, Error)> = Vec::new();
     let start = Instant::now();
     let mut progress = Progress::new(n);
-    for (i, name) in names.iter().enumerate() {
-        match step(i) {
+    let Ok(()) = pipelined::run(n, overlap, front, |i, value| -> Result<(), Infallible> {
+        let name = &names[i];
+        match back(i, value) {
             Ok(m) => progress.message(&format!("{what} {name}: {m}")),
             Err(e) => {
                 progress.message(&format!("{what} {name} FAILED, skipped: {}", describe(&e)));
@@ -56,7 +75,8 @@ pub fn for_each(
             }
         }
         progress.update(i + 1, start);
-    }
+        Ok(())
+    });
     progress.finish();
     results.write()?;
     let ok = n - failed.len();
@@ -81,7 +101,7 @@ pub fn for_each(
 
 /// Runs the one item of a set of one: `step(0)`, then writes the `results`, then its message.
 /// Its error is the command's.
-pub fn one(mut step: impl FnMut(usize) -> Result<String>, results: ResultsFile<'_>) -> Result<u8> {
+pub fn one(step: impl FnOnce(usize) -> Result<String>, results: ResultsFile<'_>) -> Result<u8> {
     let message = step(0)?;
     results.write()?;
     eprintln!("{message}");

@@ -2,10 +2,11 @@
 //! clouds, report and images of [`seg3d::outputs::write_frame`] into a folder made for them.
 
 use std::path::Path;
+use std::time::Instant;
 
 use seg3d::categories::Categories;
 use seg3d::outputs::{self, FrameOptions, FrameOutputs, ModelRecord};
-use seg3d::pipeline::{FrameResult, Timings};
+use seg3d::pipeline::{FrameResult, Timings, ms};
 use seg3d::{Frame, Pipeline, Result};
 use seg3d_core::Instances;
 use seg3d_lift::LiftedFrame;
@@ -60,6 +61,39 @@ pub fn process_frame(
     model: &ModelFlags,
     frame: Frame,
     read_ms: f64,
+    out: (&Path, Option<bool>),
+    opts: impl Into<FrameOptions>,
+) -> Result<(FrameResult, usize)> {
+    let detection = Detection::of(pipeline, &frame);
+    lift_and_write(pipeline, model, (frame, read_ms), detection, out, opts)
+}
+
+/// What the detector made of one frame, and how long it took: the first half of
+/// [`process_frame`], which a sequence runs for the next frame while this one is lifted and
+/// written ([`super::pipelined`]). A failed detection is kept, to be the frame's error at
+/// the point where [`process_frame`] would meet it.
+pub struct Detection {
+    instances: Result<Instances>,
+    detect_ms: f64,
+}
+
+impl Detection {
+    /// Runs `pipeline`'s detector on `frame`.
+    pub fn of(pipeline: &Pipeline, frame: &Frame) -> Detection {
+        let t0 = Instant::now();
+        let instances = pipeline.detect(frame);
+        Detection { instances, detect_ms: ms(t0) }
+    }
+}
+
+/// The second half of [`process_frame`]: makes `dir` when `fresh` says so, then lifts `frame`
+/// (read in `read_ms`) with its `detection` and writes its outputs there. The files and
+/// errors are those of [`process_frame`].
+pub fn lift_and_write(
+    pipeline: &Pipeline,
+    model: &ModelFlags,
+    (frame, read_ms): (Frame, f64),
+    detection: Detection,
     (dir, fresh): (&Path, Option<bool>),
     opts: impl Into<FrameOptions>,
 ) -> Result<(FrameResult, usize)> {
@@ -68,8 +102,9 @@ pub fn process_frame(
     if let Some(force) = fresh {
         outputs::prepare_dir(dir, force, is_ours)?;
     }
-    let mut res = pipeline.process(&frame)?;
+    let mut res = pipeline.lift(&frame, detection.instances?)?;
     res.timings.read_ms = read_ms;
+    res.timings.detect_ms = detection.detect_ms;
     let written = write_frame(dir, &frame, &res.instances, &res.lifted, Some(model), opts, &mut res.timings)?;
     Ok((res, written))
 }

@@ -17,7 +17,8 @@ use seg3d_io::{FramePosition, timestamp_from_file_name};
 
 use super::batch::{self, ResultsFile};
 use super::flags::{DepthFlags, MaskFlags, ModelFlags, OutFlags, PoseFlags};
-use super::output::{prepare_out, process_frame};
+use super::output::{Detection, lift_and_write, prepare_out};
+use super::pipelined::Overlap;
 use super::shards::ShardFlags;
 use super::table::{print_table, print_timings};
 
@@ -58,6 +59,18 @@ pub struct RunArgs {
     pub(super) poses: PoseFlags,
     #[command(flatten)]
     pub(super) shards: ShardFlags,
+    /// Run a set's frames strictly one after the other (read, detect, lift, write), instead of
+    /// reading and detecting the next frame while one is lifted and written. The same files;
+    /// for comparing and measuring.
+    #[arg(long)]
+    pub(super) no_pipeline: bool,
+}
+
+impl RunArgs {
+    /// How a set's frames are run: pipelined unless --no-pipeline.
+    pub(super) fn overlap(&self) -> Overlap {
+        if self.no_pipeline { Overlap::Sequential } else { Overlap::Pipelined }
+    }
 }
 
 /// The frames the arguments name.
@@ -140,18 +153,22 @@ pub fn run(a: RunArgs) -> Result<u8> {
     let run = RunInputs::of(&a)?;
     // A single frame (and its pose) is read before the (slow) model load, so that a bad file
     // fails fast.
-    let mut first = if run.single { Some(run.read(0)?) } else { None };
+    let first = if run.single { Some(run.read(0)?) } else { None };
     outputs::check_output_dir(&a.out.out, a.out.force)?;
     let model = a.model.load()?;
     let categories = Categories::of_model(model.config());
     let pipeline = Pipeline::new(model, lift_config)?.with_classes(a.model.classes.clone());
     prepare_out(&a.out.out, a.out.force)?;
     let results = RefCell::new(Vec::new());
-    let step = |i: usize| -> Result<String> {
-        let read = match first.take() {
-            Some(read) => read,
-            None => run.read(i)?,
-        };
+    // Reading and detecting a frame (a second thread's work for the frame after the one the
+    // back is at), then lifting and writing it, in frame order.
+    let front = |i: usize| -> Result<(ReadFrame, Detection)> {
+        let read = run.read(i)?;
+        let detection = Detection::of(&pipeline, &read.frame);
+        Ok((read, detection))
+    };
+    let back = |i: usize, front: Result<(ReadFrame, Detection)>| -> Result<String> {
+        let (read, detection) = front?;
         let (dir, fresh) = match run.single {
             true => (a.out.out.clone(), None),
             false => (a.out.out.join(outputs::file_safe_keep_case(&run.frames[i].name)), Some(a.out.force)),
@@ -163,7 +180,8 @@ pub fn run(a: RunArgs) -> Result<u8> {
             stamp: read.position.timestamp,
             categories: Some(categories.clone()),
         };
-        let (res, written) = process_frame(&pipeline, &a.model, read.frame, read.read_ms, (&dir, fresh), options)?;
+        let frame = (read.frame, read.read_ms);
+        let (res, written) = lift_and_write(&pipeline, &a.model, frame, detection, (&dir, fresh), options)?;
         results.borrow_mut().extend(super::detect::coco(i as u64, &res.instances, &categories));
         if run.single {
             print_table(&res.lifted, true);
@@ -174,5 +192,14 @@ pub fn run(a: RunArgs) -> Result<u8> {
     };
     let file =
         ResultsFile { out: &a.out.out, results: &results, wanted: a.masks.results.is_some(), force: a.out.force };
-    if run.single { batch::one(step, file) } else { batch::for_each(&run.names(), "frame", step, file) }
+    match first {
+        Some(read) => batch::one(
+            |i| {
+                let detection = Detection::of(&pipeline, &read.frame);
+                back(i, Ok((read, detection)))
+            },
+            file,
+        ),
+        None => batch::for_each_staged(&run.names(), "frame", a.overlap(), front, back, file),
+    }
 }

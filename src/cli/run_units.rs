@@ -1,5 +1,6 @@
 //! `seg3d run` by units: every frame of --sequences (or of a set of frames) is a unit, written
-//! whole into --out/<sequence>/<frame>/ with a done marker, its line in the shard's manifest.
+//! whole into --out/<sequence>/<frame>/ with a done marker, its line in the shard's manifest
+//! (the next unit's frame read and detected while one is lifted and written, as `run` does).
 //! A shard (--shard-index/--shard-count, a Slurm array task, a Kubernetes Indexed Job) does its
 //! block of the sorted units; --resume skips the done ones. `seg3d merge` then says what is
 //! missing.
@@ -19,9 +20,10 @@ use seg3d::{Error, Pipeline, Result, message};
 use seg3d_model::sha256_hex;
 
 use super::errors::describe;
-use super::output::process_frame;
+use super::output::{Detection, lift_and_write};
+use super::pipelined;
 use super::progress::Progress;
-use super::run::{RunArgs, RunInputs, frame_list};
+use super::run::{ReadFrame, RunArgs, RunInputs, frame_list};
 use super::shards::{ShardReport, named_sequences};
 
 /// `seg3d run`: by units when the arguments ask for it ([`wanted`]), else the plain run.
@@ -192,16 +194,33 @@ fn run_units(a: &RunArgs, shard: Shard) -> Result<u8> {
     let mut failed: Vec<(String, Error)> = Vec::new();
     let start = Instant::now();
     let mut progress = Progress::new(mine.len());
-    for (i, (u, (dir, digests, needed))) in mine.iter().zip(&work).enumerate() {
-        let t0 = Instant::now();
+    // Reading and detecting a unit's frame (a second thread's work for the unit after the one
+    // the back is at), with the seconds it took; nothing for a unit already done.
+    let front = |i: usize| -> Option<(Result<(ReadFrame, Detection)>, f64)> {
+        let (u, (_, _, needed)) = (&mine[i], &work[i]);
         if !needed {
-            writer.record(&record(u, UnitStatus::Skipped, 0, 0.0, None))?;
-            progress.update(i + 1, start);
-            continue;
+            return None;
         }
         let pipeline = pipeline.as_ref().expect("loaded when a unit needs work");
+        let t0 = Instant::now();
+        let read = inputs[u.input].run.read(u.frame).map(|read| {
+            let detection = Detection::of(pipeline, &read.frame);
+            (read, detection)
+        });
+        Some((read, t0.elapsed().as_secs_f64()))
+    };
+    // Lifting and writing it whole into its unit folder, and its line in the manifest.
+    let back = |i: usize, front: Option<(Result<(ReadFrame, Detection)>, f64)>| -> Result<()> {
+        let (u, (dir, digests, _)) = (&mine[i], &work[i]);
+        let Some((read, front_s)) = front else {
+            writer.record(&record(u, UnitStatus::Skipped, 0, 0.0, None))?;
+            progress.update(i + 1, start);
+            return Ok(());
+        };
+        let pipeline = pipeline.as_ref().expect("loaded when a unit needs work");
+        let t0 = Instant::now();
         let step = || -> Result<usize> {
-            let read = inputs[u.input].run.read(u.frame)?;
+            let (read, detection) = read?;
             let temp = dir.begin()?;
             let options = FrameOptions {
                 cloud: a.out.cloud_options(),
@@ -210,24 +229,29 @@ fn run_units(a: &RunArgs, shard: Shard) -> Result<u8> {
                 stamp: read.position.timestamp,
                 categories: categories.clone(),
             };
-            let (res, _) = process_frame(pipeline, &a.model, read.frame, read.read_ms, (temp, None), options)?;
+            let frame = (read.frame, read.read_ms);
+            let (res, _) = lift_and_write(pipeline, &a.model, frame, detection, (temp, None), options)?;
             dir.commit(digests)?;
             Ok(res.lifted.instances.len())
         };
-        match step() {
+        let outcome = step();
+        let seconds = front_s + t0.elapsed().as_secs_f64();
+        match outcome {
             Ok(objects) => {
-                writer.record(&record(u, UnitStatus::Done, objects, t0.elapsed().as_secs_f64(), None))?;
+                writer.record(&record(u, UnitStatus::Done, objects, seconds, None))?;
                 progress.message(&format!("frame {}: {objects} instances", u.name));
             }
             Err(e) => {
                 dir.abandon()?;
-                writer.record(&record(u, UnitStatus::Failed, 0, t0.elapsed().as_secs_f64(), Some(&e)))?;
+                writer.record(&record(u, UnitStatus::Failed, 0, seconds, Some(&e)))?;
                 progress.message(&format!("frame {} FAILED, skipped: {}", u.name, describe(&e)));
                 failed.push((u.name.clone(), e));
             }
         }
         progress.update(i + 1, start);
-    }
+        Ok(())
+    };
+    pipelined::run(mine.len(), a.overlap(), front, back)?;
     progress.finish();
     super::shards::finish(shard, ("frames", "done"), mine.len(), todo, failed, out)
 }
