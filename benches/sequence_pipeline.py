@@ -14,13 +14,14 @@ the sequential run of the same round): the rate a run would have if reading, lif
 writing cost nothing. The CPU bound is cores / (CPU seconds per frame of the sequential run):
 no overlap of the stages can beat it. The last column is the most cores that other processes
 kept busy during the round's runs: a round beside a build or another benchmark (above about
-0.1) measures the machine's load, not seg3d. Needs only Python's standard library and a built seg3d:
+0.1) measures the machine's load, not seg3d (--wait makes each round wait for a quiet moment
+first). Needs only Python's standard library and a built seg3d:
 
     cargo build --workspace --tests --benches
     python3 benches/sequence_pipeline.py [--seg3d $CARGO_TARGET_DIR/debug/seg3d] [--rounds 3]
 
-It prints one markdown row per round and the medians of the ratios, and with --json writes
-every run's figures.
+It prints one markdown row per round and the medians of the ratios over the quiet rounds, and
+with --json writes every run's figures.
 """
 
 import argparse
@@ -96,6 +97,21 @@ def run(seg3d, seq, weights, out, pipelined):
     }
 
 
+def wait_quiet(threshold, timeout):
+    """Waits (at most `timeout` seconds) for 5 seconds in which the machine is busy with at most
+    `threshold` cores; whether it found them."""
+    end = time.monotonic() + timeout
+    while True:
+        b0 = busy_s()
+        if b0 is None:
+            return False
+        time.sleep(5)
+        if (busy_s() - b0) / 5 <= threshold:
+            return True
+        if time.monotonic() > end:
+            return False
+
+
 def others(runs):
     """The load of other processes during a round's runs, as text."""
     loads = [r["others_cores"] for r in runs.values()]
@@ -109,6 +125,10 @@ def main():
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--work", default=os.path.join(tempfile.gettempdir(), "seg3d-sequence-bench"))
+    ap.add_argument("--quiet", type=float, default=0.1,
+                    help="a round is quiet when other processes kept at most this many cores busy")
+    ap.add_argument("--wait", type=float, default=0,
+                    help="before each round, wait up to this many seconds for the machine to be quiet")
     ap.add_argument("--json", help="write every run's figures here")
     a = ap.parse_args()
     os.makedirs(a.work, exist_ok=True)
@@ -122,6 +142,8 @@ def main():
     rounds = []
     for r in range(a.rounds):
         order = [False, True] if r % 2 == 0 else [True, False]
+        if a.wait > 0:
+            wait_quiet(a.quiet, a.wait)
         runs = {p: run(a.seg3d, seq, a.weights, os.path.join(a.work, "out"), p) for p in order}
         seq_run, pipe = runs[False], runs[True]
         detect_bound = 1e3 / seq_run["mean_ms"]["detect_ms"]
@@ -140,11 +162,17 @@ def main():
               f"| {detect_bound:.2f} | {row['of_detect_bound']:.2f} | {cpu_bound:.2f} "
               f"| {seq_run['mean_ms']['detect_ms']:.0f} / {pipe['mean_ms']['detect_ms']:.0f} "
               f"| {back[False]:.0f} / {back[True]:.0f} | {others(runs)} |", flush=True)
-    med = {k: statistics.median(r[k] for r in rounds) for k in ["speedup", "of_detect_bound"]}
-    print(f"\nmedian pipelined / sequential: {med['speedup']:.2f}; median pipelined / (1 / detect): "
+    quiet = [r for r in rounds if all((r[k]["others_cores"] or 0.0) <= a.quiet for k in ["sequential", "pipelined"])]
+    if quiet:
+        print(f"\nmedians of the {len(quiet)} quiet rounds (others' load at most {a.quiet} cores):")
+    else:
+        quiet = rounds
+        print(f"\nno round was quiet (others' load at most {a.quiet} cores); medians of all, measuring the load:")
+    med = {k: statistics.median(r[k] for r in quiet) for k in ["speedup", "of_detect_bound"]}
+    print(f"pipelined / sequential: {med['speedup']:.2f}; pipelined / (1 / detect): "
           f"{med['of_detect_bound']:.2f} (goal: at least 0.95)")
-    rss = {k: statistics.median(r[k]["peak_rss_mb"] for r in rounds) for k in ["sequential", "pipelined"]}
-    print(f"median peak resident memory: sequential {rss['sequential']:.0f} MB, pipelined {rss['pipelined']:.0f} MB")
+    rss = {k: statistics.median(r[k]["peak_rss_mb"] for r in quiet) for k in ["sequential", "pipelined"]}
+    print(f"peak resident memory: sequential {rss['sequential']:.0f} MB, pipelined {rss['pipelined']:.0f} MB")
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"cores": cores, "frames": a.frames, "rounds": rounds}, f, indent=1)
