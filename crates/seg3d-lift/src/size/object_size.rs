@@ -26,13 +26,16 @@
 //!    the surface grazes the ray and no plane extrapolates it, is not lifted.
 //! 5. Sizes, by [`ShapeHint::for_class`]:
 //!    - **height**: the largest `n·x + offset` over the points and (box-like
-//!      objects and discs) the lifted outline; for a sphere, the fitted
-//!      sphere's top (centre height + radius: seen from low down, its top is
-//!      in the eroded band);
-//!    - **footprint** (box-like objects; a round object's is its diameter's
-//!      circle): the minimum-area rectangle of the points and lifted outline
-//!      projected onto the plane ([`min_area_rect`](crate::min_area_rect)),
-//!      `length >= width`;
+//!      objects and discs) the lifted outline; for a flat top (box-like, an
+//!      upright cylinder, a disc lying flat) the median of those near the
+//!      largest ([`straight_edge`]: the largest alone overshoots by the
+//!      largest noise of many); for a sphere, the fitted sphere's top (centre
+//!      height + radius: seen from low down, its top is in the eroded band);
+//!    - **footprint** (box-like objects and a disc standing on its edge; a
+//!      round object's is its diameter's circle): the minimum-area rectangle
+//!      of the points and lifted outline projected onto the plane
+//!      ([`min_area_rect`](crate::min_area_rect)), `length >= width`, each
+//!      side the median of the lifted outline near its outermost candidate;
 //!    - **diameter** (round classes): from the silhouette's tangent rays
 //!      (see `diameter`).
 //!
