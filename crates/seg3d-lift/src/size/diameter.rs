@@ -236,8 +236,11 @@ pub(crate) fn vertical_axis(
             .collect()
     };
     // Each side is a tangent ruling: every outline ray of it has its azimuth (see `straight_edge`).
-    let hi = straight_edge(&cand(1.0), pixel_angle)?;
-    let lo = straight_edge(&cand(-1.0), pixel_angle)?;
+    let side = |sign: f64| {
+        let c = cand(sign);
+        extreme(&c).map(|top| straight_edge(&top, c.iter().map(|c| c.value), pixel_angle))
+    };
+    let (hi, lo) = (side(1.0)?, side(-1.0)?);
     let alpha = (hi.value + lo.value) / 2.0;
     let mid = (hi.value - lo.value) / 2.0;
     let b = e1 * mid.cos() + e2 * mid.sin();

@@ -299,7 +299,7 @@ pub(crate) fn measure_size(input: &SizeInput<'_>) -> Result<ObjectSize, SizeErro
     let candidates: Vec<Bounded> =
         if use_outline { points.iter().chain(&outline.lifted).copied().collect() } else { points.clone() };
 
-    let (highest, plane_term) = top_height(&candidates, points.len(), samples, &fit, lower_bound, false)?;
+    let Tops { highest, flat: flat_top, plane_term } = tops(&candidates, points.len(), samples, &fit, lower_bound)?;
     // The footprint: box-like objects and a disc standing on its edge (its length the
     // diameter's direction, its width the thickness); a disc lying flat or another round
     // object has its diameter's circle. A disc stands when its top is higher than half the
@@ -319,10 +319,7 @@ pub(crate) fn measure_size(input: &SizeInput<'_>) -> Result<ObjectSize, SizeErro
         ShapeHint::Disc => standing.is_none(),
         ShapeHint::Sphere => false,
     };
-    let top = match flat {
-        true => top_height(&candidates, points.len(), samples, &fit, lower_bound, true)?.0,
-        false => highest,
-    };
+    let top = if flat { flat_top } else { highest };
     let fit_d = fit_diameter(shape, input, &noise, &points, &outline.rays, &fit, standing.map(|f| (f, top)));
     // A sphere's top is in the eroded band when seen from low down: the fitted sphere gives it.
     let height = match fit_d.and_then(|d| d.height) {
@@ -527,37 +524,40 @@ fn fit_diameter(
     }
 }
 
-/// The height above the support plane of the highest of `candidates` (the
-/// first `surface` of them the object's points, in `samples` order; for a
-/// `flat` top, which every candidate near the highest lies on, the median of
-/// those: see `straight_edge`, the highest alone overshoots by the largest
-/// noise of them), with
-/// the plane's own uncertainty at the top point, and that plane term (metres)
-/// for a fitted shape's top (see [`measure_size`]).
-fn top_height(
+/// The heights above the support plane of the object's top from `candidates` (the first
+/// `surface` of them the object's points, in `samples` order), each with the plane's own
+/// uncertainty at its top point.
+struct Tops {
+    /// The highest candidate.
+    highest: SizeEstimate,
+    /// A flat top, which every candidate near the highest lies on: their median (see
+    /// `straight_edge`; the highest alone overshoots by the largest noise of them).
+    flat: SizeEstimate,
+    /// The highest's plane term, metres (for a fitted shape's top, see [`measure_size`]).
+    plane_term: f64,
+}
+
+fn tops(
     candidates: &[Bounded],
     surface: usize,
     samples: &Samples,
     fit: &PlaneFit,
     lower_bound: bool,
-    flat: bool,
-) -> Result<(SizeEstimate, f64), SizeError> {
+) -> Result<Tops, SizeError> {
     let (n, offset) = (fit.normal, fit.offset);
     let hc: Vec<Candidate> = candidates.iter().map(|c| c.along(&n, offset)).collect();
     let highest = extreme(&hc).ok_or(SizeError::NoPoints)?;
-    let Extreme { value: h, pixel: h_pixel, noise: h_noise, index: top } = match flat {
-        true => straight_edge(&hc, 2.0 * highest.pixel + 4.0 * hc[highest.index].sigma).ok_or(SizeError::NoPoints)?,
-        false => highest,
+    let flat = straight_edge(&highest, hc.iter().map(|c| c.value), 2.0 * highest.pixel + 4.0 * hc[highest.index].sigma);
+    let estimate = |e: Extreme| {
+        let Extreme { value: h, pixel: h_pixel, noise: h_noise, index: top } = e;
+        let sampling = if top < surface { top_sampling(samples, &hc, top, h) } else { 0.0 };
+        let d = candidates[top].x - fit.centroid;
+        let lateral = (d - n * n.dot(&d)).norm();
+        let plane_term = 3.0 * (fit.offset_sigma + fit.tilt_sigma * lateral);
+        (SizeEstimate::new(h, h_pixel + sampling, h_noise + plane_term, lower_bound), plane_term)
     };
-    let top_x = candidates[top].x;
-    let sampling = if top < surface { top_sampling(samples, &hc, top, h) } else { 0.0 };
-    let h_pixel = h_pixel + sampling;
-    let lateral = {
-        let d = top_x - fit.centroid;
-        (d - n * n.dot(&d)).norm()
-    };
-    let plane_term = 3.0 * (fit.offset_sigma + fit.tilt_sigma * lateral);
-    Ok((SizeEstimate::new(h, h_pixel, h_noise + plane_term, lower_bound), plane_term))
+    let ((highest, plane_term), (flat, _)) = (estimate(highest), estimate(flat));
+    Ok(Tops { highest, flat, plane_term })
 }
 
 /// A top point samples a curved top at pixel centres; the top between them is
@@ -654,12 +654,7 @@ fn footprint(
         let c: Vec<Candidate> = candidates.iter().map(|c| c.along(dir, 0.0)).collect();
         let top = extreme(&c)?;
         let width = 2.0 * top.pixel + 4.0 * c[top.index].sigma;
-        let edge: Vec<Candidate> =
-            c[surface.min(c.len())..].iter().filter(|e| e.value >= top.value - width).copied().collect();
-        match straight_edge(&edge, width) {
-            Some(e) => Some(Extreme { value: e.value, pixel: top.pixel + width, noise: top.noise, index: top.index }),
-            None => Some(top),
-        }
+        Some(straight_edge(&top, c[surface.min(c.len())..].iter().map(|e| e.value), width))
     };
     let (l_hi, l_lo, w_hi, w_lo) = (side(&along)?, side(&-along)?, side(&across)?, side(&-across)?);
     let on_plane = |p: [f64; 2]| e1 * p[0] + e2 * p[1] - n * offset;

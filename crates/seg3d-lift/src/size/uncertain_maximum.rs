@@ -61,22 +61,23 @@ pub(crate) fn extreme(candidates: &[Candidate]) -> Option<Extreme> {
 }
 
 /// The position of a straight edge that many candidates measure, each within its pixel bound
-/// (the rays of one side of an upright cylinder's silhouette, all on its tangent ruling): the
-/// median of the candidates within `width` of the largest. The largest alone is the most
-/// outward error of them all: a binary mask's edge rows are each up to half a pixel off, and
-/// the largest of a side's many rows is about half a pixel out, so a diameter taken between
-/// two such maxima is about a pixel too wide. With every candidate at most the true edge `E`
-/// plus its bound `b`, the largest is within `b` of `E` and those taken at least
-/// `E - b - width`: the median is within `b + width` (`pixel`; no noise term, the candidates
-/// here are rays).
-pub(crate) fn straight_edge(candidates: &[Candidate], width: f64) -> Option<Extreme> {
-    let top = extreme(candidates)?;
-    let mut near: Vec<f64> =
-        candidates.iter().filter(|c| c.value.is_finite() && c.value >= top.value - width).map(|c| c.value).collect();
+/// (the rays of one side of an upright cylinder's silhouette, all on its tangent ruling), from
+/// their outermost `top` ([`extreme`] of them): the median of `values` within `width` of it. The
+/// outermost alone is the most outward error of them all: a binary mask's edge rows are each up
+/// to half a pixel off, and the largest of a side's many rows is about half a pixel out, so a
+/// diameter taken between two such maxima is about a pixel too wide. With every candidate at
+/// most the true edge `E` plus its bound `b`, the outermost is within `b` of `E` and those taken
+/// at least `E - b - width`: the median is within `b + width` (`pixel`; the noise term is the
+/// outermost's). Without a value within `width`, `top` itself.
+pub(crate) fn straight_edge(top: &Extreme, values: impl Iterator<Item = f64>, width: f64) -> Extreme {
+    let mut near: Vec<f64> = values.filter(|v| v.is_finite() && *v >= top.value - width).collect();
+    if near.is_empty() {
+        return *top;
+    }
     near.sort_by(f64::total_cmp);
     let m = near.len() / 2;
     let value = if near.len() % 2 == 1 { near[m] } else { (near[m - 1] + near[m]) / 2.0 };
-    Some(Extreme { value, pixel: top.pixel + width, noise: top.noise, index: top.index })
+    Extreme { value, pixel: top.pixel + width, ..*top }
 }
 
 #[cfg(test)]
@@ -105,11 +106,12 @@ mod tests {
             .chain([Candidate { value: 7.0, pixel: 0.5, sigma: 0.0 }])
             .collect();
         let top = extreme(&c).unwrap();
-        let e = straight_edge(&c, 1.0).unwrap();
+        let e = straight_edge(&top, c.iter().map(|c| c.value), 1.0);
         assert!(top.value > 10.45, "{}", top.value);
         assert!((e.value - 10.0).abs() < 0.02, "{}", e.value);
         assert_eq!((e.pixel, e.index), (1.5, top.index));
-        assert!(straight_edge(&[], 1.0).is_none());
+        // Nothing within the band: the outermost itself.
+        assert_eq!(straight_edge(&top, [7.0].into_iter(), 1.0), top);
     }
 
     #[test]
