@@ -1,14 +1,16 @@
 //! The PointRend mask head (detectron2 `PointRendMaskHead` with a `ConvFCHead`-style coarse
-//! head, `mask_head.py`), inference only. Every step runs on the device but one:
+//! head, `mask_head.py`), inference only. Every step runs on the device but the choice of the
+//! points (and, on the CPU backends, the subdivision's bookkeeping):
 //!
 //! 1. coarse head: p2 point-sampled on a regular grid inside each box, 2x2 stride-2 conv,
 //!    fully connected layers, coarse logits `[D, K, 7, 7]`;
 //! 2. subdivision: the point head on the regular `init` grid gives the first logits; each
 //!    further step upsamples 2x (bilinear), takes the most uncertain points (smallest
 //!    |logit| of the predicted class, [`get_uncertain_point_coords_on_grid`]), runs the point
-//!    head there and writes the results back. The choice of the points is the one host step:
-//!    the uncertainty map is read back and its top-k taken on the host (see
-//!    [`crate::layers::top_k`] for why), the indices go back up.
+//!    head there and writes the results back. The choice of the points is a host step: on the
+//!    CPU backends the logits grid lives on the host and is ranked where it lies, on the others
+//!    it is read back; the top-k is taken on the host (see [`crate::layers::top_k`] for why),
+//!    the indices go back up.
 //!
 //! Only the predicted class's channel is refined: detectron2 upsamples and scatters all K
 //! channels, but nothing reads the others (uncertainty and the output use the predicted class),
@@ -18,6 +20,8 @@
 //! Implicit PointRend is not implemented. Names below the mask head's scope:
 //! `coarse_head.{reduce_channel_dim_conv, reduce_spatial_dim_conv, coarse_mask_fc{i},
 //! prediction}`, `point_head.*` ([`StandardPointHead`]).
+
+use std::borrow::Cow;
 
 use burn::module::Module;
 use burn::tensor::module::interpolate;
@@ -112,13 +116,14 @@ impl LogitsGrid {
         }
     }
 
-    /// The uncertainty `-|logit|` of every cell, `D` rows of `S * S`, on the host.
-    fn uncertainty(&self) -> Result<Vec<f32>> {
+    /// The logits of every cell, `D` rows of `S * S`, on the host: the grid itself on the CPU
+    /// backends (no copy), else read back.
+    fn host_values(&self) -> Result<Cow<'_, [f32]>> {
         match self {
-            LogitsGrid::Host { values, .. } => Ok(values.iter().map(|v| -v.abs()).collect()),
+            LogitsGrid::Host { values, .. } => Ok(Cow::Borrowed(values)),
             LogitsGrid::Device(t) => {
                 let [d, _, s, _] = t.dims();
-                host_device::floats((**t).clone().abs().neg().reshape([d, s * s]))
+                Ok(Cow::Owned(host_device::floats((**t).clone().reshape([d, s * s]))?))
             }
         }
     }
@@ -330,7 +335,7 @@ impl PointRendMaskHead {
             logits = logits.upsampled();
             let side = logits.side();
             let n = self.settings.subdivision_num_points.min(side * side);
-            let (chosen, coords_host) = get_uncertain_point_coords_on_grid(&logits.uncertainty()?, side, n);
+            let (chosen, coords_host) = get_uncertain_point_coords_on_grid(&logits.host_values()?, side, n);
             let coords = to_device(coords_host.clone(), [d, n, 2], &device);
             let step_logits = point_logits(&coords_host, coords.clone());
             let idx = trace.then(|| index_tensor(chosen.clone(), &device).reshape([d, n]));

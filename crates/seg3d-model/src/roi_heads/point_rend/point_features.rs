@@ -10,7 +10,7 @@ use rayon::prelude::*;
 use crate::backbone::FeatureMap;
 use crate::host_device::to_device;
 use crate::layers::host_sampling::{HostWindow, Taps, apply_taps};
-use crate::layers::top_k::top_k_descending;
+use crate::layers::top_k::top_k_descending_by;
 
 /// `point_sample`: bilinear sampling of `input [N, C, H, W]` at `coords [N, Ho, Wo, 2]` given
 /// in [0, 1] x [0, 1] of the map (align_corners false, zeros outside).
@@ -37,14 +37,15 @@ pub fn regular_grid(side: usize) -> Vec<f32> {
     v
 }
 
-/// detectron2's `get_uncertain_point_coords_on_grid`: of each detection's `side x side`
-/// uncertainty map (rows of `uncertainty`, higher is more uncertain), the `n` most uncertain
-/// cells, as flat indices and as the cell centres `(x, y)` in [0, 1] (computed in f32 as
-/// detectron2 does: `col * step + step / 2`). The selection runs on the host (see
+/// detectron2's `get_uncertain_point_coords_on_grid` with its `calculate_uncertainty`: of each
+/// detection's `side x side` map of predicted-class `logits` (rows of `logits`), the `n` most
+/// uncertain cells (the largest `-|logit|`), as flat indices and as the cell centres `(x, y)` in
+/// [0, 1] (computed in f32 as detectron2 does: `col * step + step / 2`). The selection runs on
+/// the host on the logits where they lie, ranking by `-|logit|` on the fly (see
 /// [`crate::layers::top_k`]), the detections split across rayon's threads.
-pub fn get_uncertain_point_coords_on_grid(uncertainty: &[f32], side: usize, n: usize) -> (Vec<i64>, Vec<f32>) {
+pub fn get_uncertain_point_coords_on_grid(logits: &[f32], side: usize, n: usize) -> (Vec<i64>, Vec<f32>) {
     let per_detection: Vec<Vec<usize>> =
-        uncertainty.par_chunks_exact(side * side).map(|row| top_k_descending(row, n)).collect();
+        logits.par_chunks_exact(side * side).map(|row| top_k_descending_by(row, n, |logit| -logit.abs())).collect();
     let indices: Vec<i64> = per_detection.into_iter().flatten().map(|i| i as i64).collect();
     let step = 1.0 / side as f32;
     let coords = indices
@@ -206,9 +207,10 @@ mod tests {
 
     #[test]
     fn uncertain_points_are_the_top_cells_at_their_centres() {
-        // Two detections on a 2x2 grid; the first's most uncertain cells are 3 then 1.
-        let u = [0.1f32, 0.5, 0.2, 0.9, 0.0, -1.0, 0.3, 0.2];
-        let (idx, coords) = get_uncertain_point_coords_on_grid(&u, 2, 2);
+        // Two detections on a 2x2 grid of logits; the most uncertain cells (smallest |logit|)
+        // of the first are 3 then 1, of the second 2 then 3.
+        let logits = [0.9f32, -0.5, 0.8, 0.1, 1.0, 2.0, -0.7, 0.8];
+        let (idx, coords) = get_uncertain_point_coords_on_grid(&logits, 2, 2);
         assert_eq!(idx, vec![3, 1, 2, 3]);
         assert_eq!(&coords[..4], &[0.75, 0.75, 0.75, 0.25]);
     }
