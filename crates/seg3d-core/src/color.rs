@@ -75,3 +75,34 @@ impl<'a> RgbView<'a> {
         [self.rgb[3 * i], self.rgb[3 * i + 1], self.rgb[3 * i + 2]]
     }
 }
+
+/// `v.round() as u8`, the value to the nearest integer with halves away from zero, then
+/// saturated to 0..=255 (NaN to 0), without the call into libm that `f64::round` costs on the
+/// baseline x86-64 target (no SSE4.1): the colour of every point of a viewer page and every
+/// pixel of a depth image goes through it. Exact: for `0 <= v < 256` the truncation `t` has
+/// `v / 2 <= t <= v` (or is 0), so `v - t` is the exact fraction (Sterbenz).
+#[inline]
+pub fn channel_u8(v: f64) -> u8 {
+    let t = v as u8;
+    if v - t as f64 >= 0.5 { t.saturating_add(1) } else { t }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Against `round() as u8` on every quarter from -3 to 260 (the halves are the ties), values
+    /// a rounding step either side of each half, infinities and NaN.
+    #[test]
+    fn a_channel_rounds_as_round_does() {
+        let mut values: Vec<f64> = (-12..=1040).map(|q| q as f64 / 4.0).collect();
+        for h in 0..=256 {
+            let half = h as f64 + 0.5;
+            values.extend([half.next_down(), half.next_up(), (h as f64).next_down(), (h as f64).next_up()]);
+        }
+        values.extend([f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e300, -1e300, 0.49999999999999994, -0.0]);
+        for v in values {
+            assert_eq!(channel_u8(v), v.round() as u8, "{v:?}");
+        }
+    }
+}

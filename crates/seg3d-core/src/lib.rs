@@ -29,7 +29,7 @@ pub mod vec3_serde;
 
 pub use camera::{Camera, DepthKind, Distortion};
 pub use cloud::PointCloud;
-pub use color::{ColorImage, RgbView};
+pub use color::{ColorImage, RgbView, channel_u8};
 pub use depth::{DepthImage, check_depth_scale};
 pub use error::{CoreError, Result};
 pub use instances::{Instance, Instances};
