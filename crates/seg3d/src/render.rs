@@ -46,7 +46,7 @@ pub fn overlay_items(instances: &Instances, with_scores: bool) -> Vec<OverlayIte
 }
 
 fn blend(a: [u8; 3], b: [u8; 3], alpha: f32) -> [u8; 3] {
-    let m = |x: u8, y: u8| (x as f32 * (1.0 - alpha) + y as f32 * alpha).round().clamp(0.0, 255.0) as u8;
+    let m = |x: u8, y: u8| seg3d_core::channel_u8((x as f32 * (1.0 - alpha) + y as f32 * alpha) as f64);
     [m(a[0], b[0]), m(a[1], b[1]), m(a[2], b[2])]
 }
 
@@ -133,7 +133,7 @@ pub fn turbo(t: f32) -> [u8; 3] {
     let g = 0.09140261 + t * (2.19418839 + t * (4.84296658 + t * (-14.18503333 + t * (4.27729857 + t * 2.82956604))));
     let b =
         0.10667330 + t * (12.64194608 + t * (-60.58204836 + t * (110.36276771 + t * (-89.90310912 + t * 27.34824973))));
-    let c = |v: f64| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    let c = |v: f64| seg3d_core::channel_u8(v.clamp(0.0, 1.0) * 255.0);
     [c(r), c(g), c(b)]
 }
 
@@ -145,9 +145,12 @@ pub fn depth_colormap(depth: &DepthImage) -> RgbImage {
     let (lo, hi) = if valid.is_empty() {
         (0.0, 1.0)
     } else {
-        valid.sort_by(|a, b| a.total_cmp(b));
-        let q = |f: f64| valid[((valid.len() - 1) as f64 * f).round() as usize];
-        (q(0.01), q(0.99).max(q(0.01) + 1e-3))
+        // The two order statistics by selection, not a sort of every depth: the same values.
+        let rank = |f: f64| ((valid.len() - 1) as f64 * f).round() as usize;
+        let (k_lo, k_hi) = (rank(0.01), rank(0.99));
+        let (_, &mut hi, _) = valid.select_nth_unstable_by(k_hi, |a, b| a.total_cmp(b));
+        let (_, &mut lo, _) = valid[..=k_hi].select_nth_unstable_by(k_lo, |a, b| a.total_cmp(b));
+        (lo, hi.max(lo + 1e-3))
     };
     let mut img = RgbImage::new(depth.width(), depth.height());
     for (p, &d) in img.pixels_mut().zip(vals) {
@@ -183,8 +186,9 @@ pub fn oblique_view(frame: &LiftedFrame, width: u32, height: u32) -> RgbImage {
 /// The view's turn about the points' centroid: 35 degrees about the vertical, then 25 down.
 struct ObliqueRotation {
     c: [f64; 3],
-    yaw: f64,
-    pitch: f64,
+    /// Cosine and sine of the turn about the vertical, then of the tilt.
+    yaw: (f64, f64),
+    pitch: (f64, f64),
 }
 
 impl ObliqueRotation {
@@ -198,15 +202,16 @@ impl ObliqueRotation {
             }
         }
         let c = c.map(|v| v / n as f64);
-        ObliqueRotation { c, yaw: 35f64.to_radians(), pitch: 25f64.to_radians() }
+        let (yaw, pitch) = (35f64.to_radians(), 25f64.to_radians());
+        ObliqueRotation { c, yaw: (yaw.cos(), yaw.sin()), pitch: (pitch.cos(), pitch.sin()) }
     }
 
     /// Camera frame: x right, y down, z forward. Turn about y, then tilt about x.
     fn apply(&self, p: &[f32; 3]) -> [f64; 3] {
-        let (c, yaw, pitch) = (self.c, self.yaw, self.pitch);
+        let (c, (cy, sy), (cp, sp)) = (self.c, self.yaw, self.pitch);
         let (x, y, z) = (p[0] as f64 - c[0], p[1] as f64 - c[1], p[2] as f64 - c[2]);
-        let (x1, z1) = (x * yaw.cos() - z * yaw.sin(), x * yaw.sin() + z * yaw.cos());
-        let (y2, z2) = (y * pitch.cos() - z1 * pitch.sin(), y * pitch.sin() + z1 * pitch.cos());
+        let (x1, z1) = (x * cy - z * sy, x * sy + z * cy);
+        let (y2, z2) = (y * cp - z1 * sp, y * sp + z1 * cp);
         [x1, y2, z2]
     }
 }
@@ -263,11 +268,28 @@ fn splat(img: &mut RgbImage, layers: &[Layer<'_>], rot: &ObliqueRotation, fit: &
     let (w, h) = (img.width() as usize, img.height() as usize);
     let ViewFit { lo, s, ox, oy } = *fit;
     let mut zbuf = vec![f64::INFINITY; w * h];
+    let pixels: &mut [u8] = img;
     for (pts, cols, tint) in layers {
         for (j, p) in pts.iter().enumerate() {
             let q = rot.apply(p);
             let u = (ox + s * (q[0] - lo[0])) as i64;
             let v = (oy + s * (q[1] - lo[1])) as i64;
+            // A square splat as wide as the point's pixel footprint at this magnification
+            // (`s` px per metre, a pixel `z / fx` metres wide) so that surfaces close up;
+            // objects' one pixel wider on each side so that their outline reads at a glance.
+            let footprint = s * p[2].max(0.0) as f64 / fx;
+            let r = ((0.6 * footprint).ceil() as i64).clamp(1, 6) + i64::from(tint.is_some());
+            // The splat's columns and rows `u - r + 1 ..= u + r`, clipped to the image.
+            let clip = |c: i64, n: usize| {
+                (
+                    c.saturating_sub(r - 1).clamp(0, n as i64) as usize,
+                    c.saturating_add(r + 1).clamp(0, n as i64) as usize,
+                )
+            };
+            let ((x0, x1), (y0, y1)) = (clip(u, w), clip(v, h));
+            if x0 >= x1 || y0 >= y1 {
+                continue;
+            }
             let base = cols.map(|c| c[j]).unwrap_or([200, 200, 200]);
             let colour = match tint {
                 Some(t) => {
@@ -277,24 +299,110 @@ fn splat(img: &mut RgbImage, layers: &[Layer<'_>], rot: &ObliqueRotation, fit: &
                 }
                 None => blend(base, VIEW_CLEAR, 0.6),
             };
-            // A square splat as wide as the point's pixel footprint at this magnification
-            // (`s` px per metre, a pixel `z / fx` metres wide) so that surfaces close up;
-            // objects' one pixel wider on each side so that their outline reads at a glance.
-            let footprint = s * p[2].max(0.0) as f64 / fx;
-            let r = ((0.6 * footprint).ceil() as i64).clamp(1, 6) + i64::from(tint.is_some());
             // Objects win over background points up to 2 cm behind them.
             let depth = if tint.is_some() { q[2] - 0.02 } else { q[2] };
-            for (du, dv) in (-r + 1..=r).flat_map(|du| (-r + 1..=r).map(move |dv| (du, dv))) {
-                let (x, y) = (u + du, v + dv);
-                if x < 0 || y < 0 || x >= w as i64 || y >= h as i64 {
-                    continue;
-                }
-                let k = y as usize * w + x as usize;
-                if depth < zbuf[k] {
-                    zbuf[k] = depth;
-                    img.get_pixel_mut(x as u32, y as u32).0 = colour;
+            for y in y0..y1 {
+                let row = y * w;
+                let (zrow, prow) = (&mut zbuf[row + x0..row + x1], &mut pixels[3 * (row + x0)..3 * (row + x1)]);
+                for (z, px) in zrow.iter_mut().zip(prow.chunks_exact_mut(3)) {
+                    if depth < *z {
+                        *z = depth;
+                        px.copy_from_slice(&colour);
+                    }
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The splat as first written: every pixel of every point's square, in column order, each
+    /// checked against the image's bounds. The clipped row-by-row splat must draw the same
+    /// image, pixel for pixel.
+    fn plain_splat(img: &mut RgbImage, layers: &[Layer<'_>], rot: &ObliqueRotation, fit: &ViewFit, fx: f64) {
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let ViewFit { lo, s, ox, oy } = *fit;
+        let mut zbuf = vec![f64::INFINITY; w * h];
+        for (pts, cols, tint) in layers {
+            for (j, p) in pts.iter().enumerate() {
+                let q = rot.apply(p);
+                let u = (ox + s * (q[0] - lo[0])) as i64;
+                let v = (oy + s * (q[1] - lo[1])) as i64;
+                let base = cols.map(|c| c[j]).unwrap_or([200, 200, 200]);
+                let colour = match tint {
+                    Some(t) => {
+                        let l = (0.299 * base[0] as f32 + 0.587 * base[1] as f32 + 0.114 * base[2] as f32) / 255.0;
+                        let f = 0.55 + 0.45 * l;
+                        [(t[0] as f32 * f) as u8, (t[1] as f32 * f) as u8, (t[2] as f32 * f) as u8]
+                    }
+                    None => blend(base, VIEW_CLEAR, 0.6),
+                };
+                let footprint = s * p[2].max(0.0) as f64 / fx;
+                let r = ((0.6 * footprint).ceil() as i64).clamp(1, 6) + i64::from(tint.is_some());
+                let depth = if tint.is_some() { q[2] - 0.02 } else { q[2] };
+                for (du, dv) in (-r + 1..=r).flat_map(|du| (-r + 1..=r).map(move |dv| (du, dv))) {
+                    let (x, y) = (u + du, v + dv);
+                    if x < 0 || y < 0 || x >= w as i64 || y >= h as i64 {
+                        continue;
+                    }
+                    let k = y as usize * w + x as usize;
+                    if depth < zbuf[k] {
+                        zbuf[k] = depth;
+                        img.get_pixel_mut(x as u32, y as u32).0 = colour;
+                    }
+                }
+            }
+        }
+    }
+
+    /// A wall of coloured background points, two overlapping objects (one coloured, one not)
+    /// and points far outside the picture on every side, at depths that make splats of every
+    /// radius; fitted as the view fits them, then splatted both ways.
+    #[test]
+    fn the_clipped_splat_draws_the_plain_splats_image() {
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut point = |spread: f64, z: (f64, f64)| {
+            let z = z.0 + (z.1 - z.0) * next();
+            [((next() - 0.5) * spread * z) as f32, ((next() - 0.5) * spread * z) as f32, z as f32]
+        };
+        let wall: Vec<[f32; 3]> = (0..6000).map(|_| point(1.2, (0.3, 4.0))).collect();
+        let wall_colours: Vec<[u8; 3]> =
+            (0..6000u32).map(|i| [(i * 7) as u8, (i * 13) as u8, (i * 29) as u8]).collect();
+        let cup: Vec<[f32; 3]> = (0..1500).map(|_| point(0.2, (0.9, 1.1))).collect();
+        let cup_colours: Vec<[u8; 3]> = (0..1500u32).map(|i| [(i * 3) as u8, 90, (i * 5) as u8]).collect();
+        let book: Vec<[f32; 3]> = (0..1500).map(|_| point(0.3, (1.0, 1.3))).collect();
+        let far: Vec<[f32; 3]> =
+            [[-40.0, 0.0, 1.0], [40.0, 0.0, 1.0], [0.0, -40.0, 1.0], [0.0, 40.0, 1.0], [0.1, 0.1, 0.0]]
+                .into_iter()
+                .chain((0..200).map(|_| point(6.0, (0.5, 1.0))))
+                .collect();
+        let layers: Vec<Layer<'_>> = vec![
+            (&wall, Some(&wall_colours), None),
+            (&far, None, None),
+            (&cup, Some(&cup_colours), Some(palette(0))),
+            (&book, None, Some(palette(1))),
+        ];
+        let n = layers.iter().map(|l| l.0.len()).sum();
+        for (width, height, fx) in [(320, 240, 525.0), (97, 61, 60.0), (640, 480, 2000.0)] {
+            let rot = ObliqueRotation::about_centroid(&layers, n);
+            let fit = ViewFit::of(&layers, &rot, n, width, height);
+            let mut fast = RgbImage::from_pixel(width, height, image::Rgb(VIEW_CLEAR));
+            let mut plain = fast.clone();
+            splat(&mut fast, &layers, &rot, &fit, fx);
+            plain_splat(&mut plain, &layers, &rot, &fit, fx);
+            let drawn = plain.pixels().filter(|p| p.0 != VIEW_CLEAR).count();
+            assert!(drawn > (width * height / 10) as usize, "{width} x {height}: only {drawn} pixels drawn");
+            let differ = fast.pixels().zip(plain.pixels()).filter(|(a, b)| a != b).count();
+            assert_eq!(differ, 0, "{width} x {height}, fx {fx}: {differ} pixels differ");
         }
     }
 }
