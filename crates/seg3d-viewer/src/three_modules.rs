@@ -10,6 +10,7 @@
 //! to the bare names of the modules they point at when the page is written.
 
 use std::io::{self, Write};
+use std::sync::OnceLock;
 
 /// One vendored module: the name the import map gives it, its path inside
 /// the npm package, and its source.
@@ -82,9 +83,12 @@ fn with_bare_imports(module: &Module) -> String {
 /// Writes one `<script type="text/plain" data-module="NAME">` element per
 /// vendored module.
 pub(crate) fn write_module_scripts(w: &mut impl Write) -> io::Result<()> {
-    for m in &MODULES {
+    // Renamed once per process: a sequence writes a page per frame.
+    static RENAMED: OnceLock<Vec<String>> = OnceLock::new();
+    let renamed = RENAMED.get_or_init(|| MODULES.iter().map(with_bare_imports).collect());
+    for (m, source) in MODULES.iter().zip(renamed) {
         writeln!(w, "<script type=\"text/plain\" data-module=\"{}\">", m.name)?;
-        w.write_all(with_bare_imports(m).as_bytes())?;
+        w.write_all(source.as_bytes())?;
         w.write_all(b"\n</script>\n")?;
     }
     Ok(())

@@ -360,14 +360,20 @@ fn encode_cloud(
     colors: Option<&dyn Fn([u8; 3]) -> [u8; 3]>,
 ) -> PageCloud {
     let pts = cloud.points();
-    let mut pos = Vec::with_capacity(pts.len().div_ceil(stride) * 12);
-    for p in pts.iter().step_by(stride) {
-        for c in p {
-            pos.extend_from_slice(&c.to_le_bytes());
+    let mut pos = vec![0u8; pts.len().div_ceil(stride) * 12];
+    for (bytes, p) in pos.chunks_exact_mut(12).zip(pts.iter().step_by(stride)) {
+        for (b, c) in bytes.chunks_exact_mut(4).zip(p) {
+            b.copy_from_slice(&c.to_le_bytes());
         }
     }
     let colors = match (colors, cloud.colors()) {
-        (Some(f), Some(cs)) => Some(BASE64.encode(cs.iter().step_by(stride).flat_map(|&c| f(c)).collect::<Vec<u8>>())),
+        (Some(f), Some(cs)) => {
+            let mut rgb = vec![0u8; cs.len().div_ceil(stride) * 3];
+            for (out, &c) in rgb.chunks_exact_mut(3).zip(cs.iter().step_by(stride)) {
+                out.copy_from_slice(&f(c));
+            }
+            Some(BASE64.encode(rgb))
+        }
         _ => None,
     };
     PageCloud { count: pts.len().div_ceil(stride), point_size_m: size(pts), positions: BASE64.encode(pos), colors }
@@ -379,7 +385,7 @@ fn dimmed(c: [u8; 3]) -> [u8; 3] {
     let luma = 0.299 * c[0] as f64 + 0.587 * c[1] as f64 + 0.114 * c[2] as f64;
     std::array::from_fn(|k| {
         let desat = 0.5 * c[k] as f64 + 0.5 * luma;
-        (CLEAR_COLOR[k] as f64 + 0.6 * (desat - CLEAR_COLOR[k] as f64)).round() as u8
+        seg3d_core::channel_u8(CLEAR_COLOR[k] as f64 + 0.6 * (desat - CLEAR_COLOR[k] as f64))
     })
 }
 
@@ -418,7 +424,10 @@ fn object_text(o: &ViewerObject<'_>) -> (String, Option<String>, String) {
 /// The JSON for a `<script type="application/json">` element: every `<`
 /// escaped, so no string in it (a class name, a title) can end the element.
 fn script_json(data: &PageData) -> Result<String> {
-    Ok(serde_json::to_string(data)?.replace('<', "\\u003c"))
+    let json = serde_json::to_string(data)?;
+    // The clouds' base64 (most of the bytes) holds no `<`: copy the page's JSON only if
+    // a name or title does.
+    Ok(if json.contains('<') { json.replace('<', "\\u003c") } else { json })
 }
 
 fn html_escape(s: &str) -> String {
