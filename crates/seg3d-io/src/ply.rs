@@ -94,19 +94,24 @@ pub(crate) fn write_vertices(
     let colors = cloud.colors();
     match format {
         PlyFormat::BinaryLittleEndian => {
-            let mut rec = Vec::with_capacity(15 + 4 * ints.len());
-            for (i, p) in points.iter().enumerate() {
-                rec.clear();
-                for c in p {
-                    rec.extend_from_slice(&c.to_le_bytes());
+            // Records go out a few thousand at a time: one small `write_all` per point cost
+            // more than the encoding.
+            const RECORDS: usize = 4096;
+            let mut buf = Vec::with_capacity(RECORDS * (15 + 4 * ints.len()));
+            for (start, chunk) in (0..).step_by(RECORDS).zip(points.chunks(RECORDS)) {
+                buf.clear();
+                for (i, p) in (start..).zip(chunk) {
+                    for c in p {
+                        buf.extend_from_slice(&c.to_le_bytes());
+                    }
+                    if let Some(c) = colors {
+                        buf.extend_from_slice(&c[i]);
+                    }
+                    for v in ints {
+                        buf.extend_from_slice(&v.to_le_bytes());
+                    }
                 }
-                if let Some(c) = colors {
-                    rec.extend_from_slice(&c[i]);
-                }
-                for v in ints {
-                    rec.extend_from_slice(&v.to_le_bytes());
-                }
-                w.write_all(&rec)?;
+                w.write_all(&buf)?;
             }
         }
         PlyFormat::Ascii => {
