@@ -175,7 +175,7 @@ pub fn demo(a: DemoArgs) -> Result<u8> {
         };
         if write {
             let figure = seg3d::size_figure::size_figure(&frame.color, &frame.camera, &run.lifted)?;
-            outputs::save_png(&a.out.join("sizes.png"), &figure)?;
+            outputs::save_png(&a.out.join("sizes.png"), &figure, outputs::Picture::Drawing)?;
             written += 1;
             first_timings = run.timings;
             first_detections = pipeline.is_some().then(|| DetectionRecord::all(&run.instances));

@@ -76,7 +76,11 @@ fn write_image(
 ) -> Result<()> {
     let (w, h) = (frame.color.width(), frame.color.height());
     let items = render::overlay_items(&detected.instances, true);
-    outputs::save_png(&dir.join("overlay.png"), &render::overlay(w, h, frame.color.as_bytes(), &items))?;
+    outputs::save_png(
+        &dir.join("overlay.png"),
+        &render::overlay(w, h, frame.color.as_bytes(), &items),
+        outputs::Picture::Photo,
+    )?;
     outputs::write_masks(dir, &detected.instances, a.masks.mask_pngs)?;
     let report = DetectReport {
         image: path.display().to_string(),

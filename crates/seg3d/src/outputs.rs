@@ -410,13 +410,17 @@ pub fn write_frame(
     written.extend(write_masks(dir, out.instances, opts.mask_pngs)?);
     let items = render::overlay_items(out.instances, out.model.is_some());
     let images = [
-        ("overlay.png", render::overlay(w, h, out.color.as_bytes(), &items)),
-        ("depth.png", render::depth_colormap(out.depth)),
-        ("view.png", render::oblique_view(out.lifted, w * render::VIEW_SCALE, h * render::VIEW_SCALE)),
+        ("overlay.png", render::overlay(w, h, out.color.as_bytes(), &items), Picture::Photo),
+        ("depth.png", render::depth_colormap(out.depth), Picture::Photo),
+        (
+            "view.png",
+            render::oblique_view(out.lifted, w * render::VIEW_SCALE, h * render::VIEW_SCALE),
+            Picture::Drawing,
+        ),
     ];
-    for (name, img) in images {
+    for (name, img, picture) in images {
         let path = dir.join(name);
-        save_png(&path, &img)?;
+        save_png(&path, &img, picture)?;
         written.push(path);
     }
     let viewer = dir.join("viewer.html");
@@ -457,8 +461,20 @@ pub fn write_coco_results(path: &Path, results: &[seg3d_eval::CocoResult], force
     })
 }
 
+/// What a picture holds, which picks its PNG rows' filter. The encoder's adaptive choice tries
+/// every filter on every row: on a 640x480 frame's pictures it took 28 ms for the three against
+/// 8 ms for these, with the same bytes for the view and 2-3 % more (overlay) or 5 % less (depth)
+/// for the others.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Picture {
+    /// A photograph or a smooth colour map (the overlay, the depth image): `Sub`.
+    Photo,
+    /// Flat ground with drawn shapes (the oblique view, a figure): `Paeth`.
+    Drawing,
+}
+
 /// Writes a PNG to a new file (refuses an existing one).
-pub fn save_png(path: &Path, img: &image::RgbImage) -> Result<()> {
+pub fn save_png(path: &Path, img: &image::RgbImage, picture: Picture) -> Result<()> {
     let file = std::fs::OpenOptions::new().write(true).create_new(true).open(path).map_err(|e| {
         if e.kind() == std::io::ErrorKind::AlreadyExists {
             Error::FileExists(path.to_path_buf())
@@ -466,8 +482,13 @@ pub fn save_png(path: &Path, img: &image::RgbImage) -> Result<()> {
             write_err(path, e)
         }
     })?;
-    let mut w = std::io::BufWriter::new(file);
-    img.write_to(&mut w, image::ImageFormat::Png).map_err(|e| write_err(path, e))
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    let filter = match picture {
+        Picture::Photo => FilterType::Sub,
+        Picture::Drawing => FilterType::Paeth,
+    };
+    let encoder = PngEncoder::new_with_quality(std::io::BufWriter::new(file), CompressionType::Fast, filter);
+    img.write_with_encoder(encoder).map_err(|e| write_err(path, e))
 }
 
 /// Writes pretty JSON to a new file (refuses an existing one).
