@@ -421,13 +421,55 @@ fn object_text(o: &ViewerObject<'_>) -> (String, Option<String>, String) {
     (label, size, legend)
 }
 
-/// The JSON for a `<script type="application/json">` element: every `<`
-/// escaped, so no string in it (a class name, a title) can end the element.
-fn script_json(data: &PageData) -> Result<String> {
-    let json = serde_json::to_string(data)?;
-    // The clouds' base64 (most of the bytes) holds no `<`: copy the page's JSON only if
-    // a name or title does.
-    Ok(if json.contains('<') { json.replace('<', "\\u003c") } else { json })
+/// The page's data as the JSON of a `<script type="application/json">` element: every `<`
+/// escaped, so no string in it (a class name, a title) can end the element. The clouds' base64,
+/// nearly all of a page's bytes, does not go through the serialiser (which would scan every byte
+/// of it for escapes and grow one string of it all): each cloud's strings are serialised empty
+/// and written into their places with the page ([`ScriptJson::write`]).
+struct ScriptJson {
+    /// The JSON, with every cloud's `"positions":""` and `"colors":""` empty.
+    json: String,
+    /// The base64 strings, in the order of their empty fields in `json`.
+    blobs: Vec<String>,
+}
+
+/// A cloud's emptied fields as they appear in the JSON. Such a text is the JSON's own structure
+/// wherever it appears: inside a string every `"` is escaped, so no string can hold it.
+const EMPTIED_FIELDS: [&str; 2] = ["\"positions\":\"\"", "\"colors\":\"\""];
+
+impl ScriptJson {
+    fn new(mut data: PageData) -> Result<ScriptJson> {
+        let mut blobs = Vec::new();
+        // In the order the serialiser writes them: the background, then the objects; in each,
+        // the positions, then the colours.
+        for cloud in data.background.iter_mut().chain(data.objects.iter_mut().map(|o| &mut o.cloud)) {
+            blobs.push(std::mem::take(&mut cloud.positions));
+            if let Some(colors) = cloud.colors.as_mut() {
+                blobs.push(std::mem::take(colors));
+            }
+        }
+        let json = serde_json::to_string(&data)?;
+        // The base64 holds no `<`: only the rest is looked at and, if a name holds one, copied.
+        let json = if json.contains('<') { json.replace('<', "\\u003c") } else { json };
+        Ok(ScriptJson { json, blobs })
+    }
+
+    /// Writes the JSON with each cloud's base64 in its place.
+    fn write(&self, w: &mut impl Write) -> io::Result<()> {
+        let mut rest = self.json.as_str();
+        for blob in &self.blobs {
+            // The closing quote of the next emptied field.
+            let at = EMPTIED_FIELDS
+                .iter()
+                .filter_map(|f| rest.find(f).map(|i| i + f.len() - 1))
+                .min()
+                .ok_or_else(|| io::Error::other("the viewer's page data lost the field of a cloud"))?;
+            w.write_all(&rest.as_bytes()[..at])?;
+            w.write_all(blob.as_bytes())?;
+            rest = &rest[at..];
+        }
+        w.write_all(rest.as_bytes())
+    }
 }
 
 fn html_escape(s: &str) -> String {
@@ -550,7 +592,7 @@ fn page_data(scene: &ViewerScene<'_>, options: &ViewerOptions) -> Result<(PageDa
 
 /// Streams the page: the template with the modules, the data and the app
 /// script in their places.
-fn write_page(w: &mut impl Write, title: &str, data_json: &str) -> io::Result<()> {
+fn write_page(w: &mut impl Write, title: &str, data: &ScriptJson) -> io::Result<()> {
     let clear = format!("rgb({}, {}, {})", CLEAR_COLOR[0], CLEAR_COLOR[1], CLEAR_COLOR[2]);
     let page = TEMPLATE.replace("@@TITLE@@", &html_escape(title)).replace("@@CLEAR@@", &clear);
     for (i, part) in page.split("@@MODULES@@").enumerate() {
@@ -559,7 +601,7 @@ fn write_page(w: &mut impl Write, title: &str, data_json: &str) -> io::Result<()
         }
         for (j, part) in part.split("@@DATA@@").enumerate() {
             if j > 0 {
-                w.write_all(data_json.as_bytes())?;
+                data.write(w)?;
             }
             for (k, part) in part.split("@@APP@@").enumerate() {
                 if k > 0 {
@@ -591,8 +633,7 @@ pub fn write_viewer_html(
 ) -> Result<ViewerSummary> {
     let path = path.as_ref();
     let (data, mut summary) = page_data(scene, options)?;
-    let json = script_json(&data)?;
-    drop(data);
+    let json = ScriptJson::new(data)?;
     seg3d_io::write_output_with(path, overwrite, |w| write_page(w, &options.title, &json))?;
     summary.bytes =
         std::fs::metadata(path).map_err(|source| seg3d_io::IoError::Write { path: path.to_path_buf(), source })?.len();
@@ -668,10 +709,58 @@ mod tests {
             background_color: [0; 3],
             objects: vec![],
         };
-        let json = script_json(&data).unwrap();
+        let mut json = Vec::new();
+        ScriptJson::new(data).unwrap().write(&mut json).unwrap();
+        let json = String::from_utf8(json).unwrap();
         assert!(!json.contains('<'));
         let back: serde_json::Value = serde_json::from_str(&json).unwrap();
         assert_eq!(back["title"], "</script><script>alert(1)</script>");
+    }
+
+    /// The page's JSON with the base64 spliced in is the serialiser's JSON of the whole data
+    /// (with `<` escaped), also where names hold the emptied fields' text, quotes and `<`, where
+    /// a cloud is empty and where one has colours and the others not.
+    #[test]
+    fn the_spliced_json_is_the_serialised_data() {
+        let cloud = |positions: &str, colors: Option<&str>| PageCloud {
+            count: positions.len() / 16,
+            point_size_m: 0.002,
+            positions: positions.into(),
+            colors: colors.map(String::from),
+        };
+        let object = |label: &str, cloud: PageCloud| PageObject {
+            label: label.into(),
+            size: Some("\"colors\":\"\" 12 × 3 mm".into()),
+            legend: format!("{label} <b>"),
+            color: [1, 2, 3],
+            box_color: [4, 5, 6],
+            cloud,
+            box_edges: None,
+            label_anchor: None,
+        };
+        let data = || PageData {
+            title: "a \"positions\":\"\" title </script>".into(),
+            note: "\"positions\":\"\"".into(),
+            measurement: "sizes".into(),
+            frame_id: "camera".into(),
+            clear_color: CLEAR_COLOR,
+            view: PageView {
+                initial: InitialView { eye: [0.0; 3], target: [0.0; 3], up: [0.0; 3], vertical_fov_deg: 1.0 },
+                near: 1.0,
+                far: 2.0,
+            },
+            background: Some(cloud("QUJDRA+/AAAA", Some("////AAAA"))),
+            background_color: [0; 3],
+            objects: vec![
+                object("1 cup", cloud("AAAAAAAAAAAAAAAA", None)),
+                object("2 \"positions\":\"\"", cloud("", None)),
+                object("3 book", cloud("MTIzNDU2Nzg5MDEy", Some("YWJj"))),
+            ],
+        };
+        let whole = serde_json::to_string(&data()).unwrap().replace('<', "\\u003c");
+        let mut spliced = Vec::new();
+        ScriptJson::new(data()).unwrap().write(&mut spliced).unwrap();
+        assert_eq!(String::from_utf8(spliced).unwrap(), whole);
     }
 
     #[test]
