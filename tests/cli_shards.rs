@@ -99,6 +99,39 @@ fn shards_make_the_unsharded_run_and_resume_redoes_only_what_is_missing() {
     fails_with(&model, 2, "holds another run (other model in");
 }
 
+/// A size calibration found beside the weights is part of a run's options: replaced between a
+/// run and its resumption, the run is refused (its units' ± would come from two calibrations);
+/// put back, the run resumes.
+#[test]
+fn a_calibration_beside_the_weights_is_part_of_the_options() {
+    let dir = tempfile::tempdir().unwrap();
+    let seqs = sequences(dir.path());
+    let weights = dir.path().join("model.safetensors");
+    std::fs::copy(repo("models/tv_synth_r18n.safetensors"), &weights).unwrap();
+    let calibration = dir.path().join("model.size-calibration.json");
+    let shipped = std::fs::read_to_string(repo("models/d2_paper_prn_r18n.size-calibration.json")).unwrap();
+    std::fs::write(&calibration, &shipped).unwrap();
+    let out = dir.path().join("out");
+    let args = |more: &[&str]| -> Vec<String> {
+        let base = ["run", "--sequences", &s(&seqs), "--weights", &s(&weights), "--out", &s(&out)];
+        let shard = ["--shard-index", "0", "--shard-count", "3"];
+        base.iter().chain(&shard).chain(more).map(|a| a.to_string()).collect()
+    };
+    let first = args(&[]);
+    ok(&seg3d(&first.iter().map(String::as_str).collect::<Vec<_>>()));
+    let mut other: serde_json::Value = serde_json::from_str(&shipped).unwrap();
+    let factor = &mut other["classes"]["cup"]["factors"][0];
+    *factor = (factor.as_f64().expect("the shipped calibration has a cup's width factor") * 2.0).into();
+    std::fs::write(&calibration, other.to_string()).unwrap();
+    let resume = args(&["--resume"]);
+    let resume: Vec<&str> = resume.iter().map(String::as_str).collect();
+    fails_with(&resume, 2, "holds another run (other options in");
+    std::fs::write(&calibration, &shipped).unwrap();
+    let o = seg3d(&resume);
+    ok(&o);
+    assert!(text(&o).contains("(0 to do, 2 done before)"), "{}", text(&o));
+}
+
 #[test]
 fn a_failed_frame_is_in_the_manifest_as_bad_input() {
     let dir = tempfile::tempdir().unwrap();

@@ -11,6 +11,7 @@ use seg3d::map_options::MapOptions;
 use seg3d::mapping::{MaskSource, SequenceMapper};
 use seg3d::{Error, Pipeline, Result};
 use seg3d_io::{FramePosition, timestamp_from_file_name};
+use seg3d_lift::LiftConfig;
 use seg3d_map::MapConfig;
 
 use super::flags::{DepthFlags, DetectorFlags, ModelFlags, OutFlags};
@@ -191,11 +192,13 @@ impl MapArgs {
     }
 
     /// What in these flags changes the outputs, as one string: everything but the inputs,
-    /// --out, --force and the shard flags.
-    pub(super) fn options_text(&self) -> String {
-        format!(
+    /// --out, --force and the shard flags, with the size calibration in use (found beside the
+    /// weights or named), so that a calibration replaced between a run and its resumption
+    /// does not mix into it.
+    pub(super) fn options_text(&self) -> Result<String> {
+        Ok(format!(
             "detector {:?}; classes {:?}; labels {:?}; class_names {:?}; config {:?}; depth {:?}; format {:?}; ascii {}; \
-             max_time_difference_s {}",
+             max_time_difference_s {}; size_calibration {:?}",
             self.detector,
             self.classes,
             self.labels,
@@ -204,15 +207,25 @@ impl MapArgs {
             self.depth_flags,
             self.out.format,
             self.out.ascii,
-            self.max_time_difference_s
-        )
+            self.max_time_difference_s,
+            self.lift_config()?.size.calibration
+        ))
+    }
+
+    /// The lifting configuration of these flags, with the weights' size calibration when the
+    /// masks come from a model.
+    fn lift_config(&self) -> Result<LiftConfig> {
+        match &self.weights {
+            Some(w) => self.depth_flags.lift_config_for(w),
+            None => self.depth_flags.lift_config(),
+        }
     }
 
     /// The detector, loaded, unless --labels gives the masks.
     pub(super) fn pipeline(&self) -> Result<Option<Pipeline>> {
         Ok(match &self.weights {
             Some(w) => {
-                let lift = self.depth_flags.lift_config_for(w)?;
+                let lift = self.lift_config()?;
                 let flags = ModelFlags {
                     weights: w.clone(),
                     detector: self.detector.clone(),
@@ -237,10 +250,7 @@ pub(super) fn map_sequence(
 ) -> Result<seg3d::map_outputs::MapSummary> {
     let config = a.config();
     config.validate()?;
-    let lift = match &a.weights {
-        Some(w) => a.depth_flags.lift_config_for(w)?,
-        None => a.depth_flags.lift_config()?,
-    };
+    let lift = a.lift_config()?;
     let camera = inputs::read_camera(&input.camera)?;
     let frames = &input.frames;
     let poses = PoseSources::load(Some(&input.poses), None, a.max_time_difference_s)?;

@@ -58,7 +58,7 @@ fn map_units(a: &MapArgs) -> Result<u8> {
         Some(w) => file_digest(w)?,
         None => "labels".to_string(),
     };
-    let options_digest = sha256_hex(a.options_text().as_bytes());
+    let options_digest = sha256_hex(a.options_text()?.as_bytes());
     let plan = Plan {
         command: "map".into(),
         model: model_digest.clone(),

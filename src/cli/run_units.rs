@@ -17,6 +17,7 @@ use seg3d::outputs::{self, FrameOptions};
 use seg3d::sharding::{self, Shard};
 use seg3d::unit_outputs::{Digests, UnitDir};
 use seg3d::{Error, Pipeline, Result, message};
+use seg3d_lift::LiftConfig;
 use seg3d_model::sha256_hex;
 
 use super::errors::describe;
@@ -122,12 +123,22 @@ pub(super) fn file_digest(path: &Path) -> Result<String> {
 }
 
 /// What in `a` changes the outputs, as one string: everything but the inputs, --out, --force
-/// and the shard flags.
-fn options_text(a: &RunArgs) -> String {
+/// and the shard flags, with the size calibration of `lift` (found beside the weights or
+/// named), so that a calibration replaced between a run and its resumption does not mix into it.
+fn options_text(a: &RunArgs, lift: &LiftConfig) -> String {
     let m = &a.model;
     format!(
-        "detector {:?}; classes {:?}; max_detections {:?}; depth {:?}; format {:?}; ascii {}; mask_pngs {}; poses {:?}",
-        m.detector, m.classes, m.max_detections, a.depth_flags, a.out.format, a.out.ascii, a.masks.mask_pngs, a.poses
+        "detector {:?}; classes {:?}; max_detections {:?}; depth {:?}; format {:?}; ascii {}; mask_pngs {}; poses {:?}; \
+         size_calibration {:?}",
+        m.detector,
+        m.classes,
+        m.max_detections,
+        a.depth_flags,
+        a.out.format,
+        a.out.ascii,
+        a.masks.mask_pngs,
+        a.poses,
+        lift.size.calibration
     )
 }
 
@@ -147,7 +158,7 @@ fn run_units(a: &RunArgs, shard: Shard) -> Result<u8> {
     let lift_config = a.depth_flags.lift_config_for(&a.model.weights)?;
     let (inputs, units) = units(a)?;
     let model_digest = file_digest(&a.model.weights)?;
-    let options_digest = sha256_hex(options_text(a).as_bytes());
+    let options_digest = sha256_hex(options_text(a, &lift_config).as_bytes());
     let out = &a.out.out;
     if out.exists() && !out.is_dir() {
         return Err(Error::invalid_option(message![OptionField::Out, format!(" {} is not a folder", out.display())]));
