@@ -78,7 +78,9 @@ pub(crate) fn ransac_plane(
     if n < 3 {
         return None;
     }
-    let stride = n.div_ceil(SCORE_POINTS);
+    // The points each hypothesis is scored on, gathered once: every iteration reads them in
+    // one contiguous pass instead of striding over all of them.
+    let scored: Vec<Vector3<f64>> = points.iter().step_by(n.div_ceil(SCORE_POINTS)).copied().collect();
     let mut best: Option<(usize, Vector3<f64>, f64)> = None;
     for _ in 0..iterations {
         let (i, j, k) = (rng.below(n), rng.below(n), rng.below(n));
@@ -91,7 +93,7 @@ pub(crate) fn ransac_plane(
         }
         let normal = cross / norm;
         let offset = -normal.dot(&a);
-        let count = points.iter().step_by(stride).filter(|p| (normal.dot(p) + offset).abs() <= threshold).count();
+        let count = scored.iter().filter(|p| (normal.dot(p) + offset).abs() <= threshold).count();
         if best.is_none_or(|(c, _, _)| count > c) {
             best = Some((count, normal, offset));
         }
