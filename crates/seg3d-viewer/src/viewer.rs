@@ -692,6 +692,15 @@ mod tests {
         assert!((a[0] - 0.1).abs() < 1e-12 && (a[1] - -0.3).abs() < 1e-12 && (a[2] - 1.5).abs() < 1e-12, "{a:?}");
     }
 
+    /// A page view for the tests of the page's data.
+    fn test_view() -> PageView {
+        PageView {
+            initial: InitialView { eye: [0.0; 3], target: [0.0; 3], up: [0.0; 3], vertical_fov_deg: 1.0 },
+            near: 1.0,
+            far: 2.0,
+        }
+    }
+
     #[test]
     fn json_in_the_page_cannot_close_its_script_element() {
         let data = PageData {
@@ -700,11 +709,7 @@ mod tests {
             measurement: String::new(),
             frame_id: "camera".into(),
             clear_color: CLEAR_COLOR,
-            view: PageView {
-                initial: InitialView { eye: [0.0; 3], target: [0.0; 3], up: [0.0; 3], vertical_fov_deg: 1.0 },
-                near: 1.0,
-                far: 2.0,
-            },
+            view: test_view(),
             background: None,
             background_color: [0; 3],
             objects: vec![],
@@ -744,11 +749,7 @@ mod tests {
             measurement: "sizes".into(),
             frame_id: "camera".into(),
             clear_color: CLEAR_COLOR,
-            view: PageView {
-                initial: InitialView { eye: [0.0; 3], target: [0.0; 3], up: [0.0; 3], vertical_fov_deg: 1.0 },
-                near: 1.0,
-                far: 2.0,
-            },
+            view: test_view(),
             background: Some(cloud("QUJDRA+/AAAA", Some("////AAAA"))),
             background_color: [0; 3],
             objects: vec![

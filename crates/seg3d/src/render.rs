@@ -263,6 +263,20 @@ impl ViewFit {
     }
 }
 
+/// A point's colour in the view (grey 200 without colours): an object's tint shaded by the
+/// point's brightness, a background point faded towards the ground.
+fn point_colour(base: Option<[u8; 3]>, tint: Option<[u8; 3]>) -> [u8; 3] {
+    let base = base.unwrap_or([200, 200, 200]);
+    match tint {
+        Some(t) => {
+            let l = (0.299 * base[0] as f32 + 0.587 * base[1] as f32 + 0.114 * base[2] as f32) / 255.0;
+            let f = 0.55 + 0.45 * l;
+            [(t[0] as f32 * f) as u8, (t[1] as f32 * f) as u8, (t[2] as f32 * f) as u8]
+        }
+        None => blend(base, VIEW_CLEAR, 0.6),
+    }
+}
+
 /// Draws every point as a square splat, nearest first, objects in their tint.
 fn splat(img: &mut RgbImage, layers: &[Layer<'_>], rot: &ObliqueRotation, fit: &ViewFit, fx: f64) {
     let (w, h) = (img.width() as usize, img.height() as usize);
@@ -290,15 +304,7 @@ fn splat(img: &mut RgbImage, layers: &[Layer<'_>], rot: &ObliqueRotation, fit: &
             if x0 >= x1 || y0 >= y1 {
                 continue;
             }
-            let base = cols.map(|c| c[j]).unwrap_or([200, 200, 200]);
-            let colour = match tint {
-                Some(t) => {
-                    let l = (0.299 * base[0] as f32 + 0.587 * base[1] as f32 + 0.114 * base[2] as f32) / 255.0;
-                    let f = 0.55 + 0.45 * l;
-                    [(t[0] as f32 * f) as u8, (t[1] as f32 * f) as u8, (t[2] as f32 * f) as u8]
-                }
-                None => blend(base, VIEW_CLEAR, 0.6),
-            };
+            let colour = point_colour(cols.map(|c| c[j]), *tint);
             // Objects win over background points up to 2 cm behind them.
             let depth = if tint.is_some() { q[2] - 0.02 } else { q[2] };
             for y in y0..y1 {
@@ -331,15 +337,7 @@ mod tests {
                 let q = rot.apply(p);
                 let u = (ox + s * (q[0] - lo[0])) as i64;
                 let v = (oy + s * (q[1] - lo[1])) as i64;
-                let base = cols.map(|c| c[j]).unwrap_or([200, 200, 200]);
-                let colour = match tint {
-                    Some(t) => {
-                        let l = (0.299 * base[0] as f32 + 0.587 * base[1] as f32 + 0.114 * base[2] as f32) / 255.0;
-                        let f = 0.55 + 0.45 * l;
-                        [(t[0] as f32 * f) as u8, (t[1] as f32 * f) as u8, (t[2] as f32 * f) as u8]
-                    }
-                    None => blend(base, VIEW_CLEAR, 0.6),
-                };
+                let colour = point_colour(cols.map(|c| c[j]), *tint);
                 let footprint = s * p[2].max(0.0) as f64 / fx;
                 let r = ((0.6 * footprint).ceil() as i64).clamp(1, 6) + i64::from(tint.is_some());
                 let depth = if tint.is_some() { q[2] - 0.02 } else { q[2] };
