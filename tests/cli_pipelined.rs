@@ -2,7 +2,7 @@
 //! lifted and written) against `--no-pipeline` (each frame's stages in turn): the same files
 //! byte for byte but for the timings, the same per-frame lines in frame order, the same COCO
 //! results file, a bad frame in the middle reported and skipped at its place, and the same
-//! for `run --sequences` by units, resumed too.
+//! for `run --sequences` by units, resumed too, and for `seg3d detect` over many images.
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
@@ -100,6 +100,40 @@ fn a_pipelined_sequence_writes_the_files_lines_and_results_of_one_run_in_turn() 
         assert_eq!(found, report["detections"].as_array().unwrap().len(), "frame {frame}");
         assert!(found > 0, "frame {frame} has detections");
     }
+}
+
+/// `seg3d detect` over a folder of images, pipelined and `--no-pipeline`: the same files
+/// (`detections.json` but for its `detect_ms`), the same COCO results, the same per-image lines
+/// in order with a bad image reported and skipped at its place.
+#[test]
+fn detect_over_images_pipelined_writes_the_files_lines_and_results_of_one_run_in_turn() {
+    let dir = tempfile::tempdir().unwrap();
+    let images = sequences(dir.path(), 5, 1).join("sequence_0000/color");
+    std::fs::write(images.join("000002.png"), b"not a png").unwrap();
+    let detect = |out: &Path, more: &[&str]| {
+        let args = ["detect", "--images", &s(&images), "--weights", &weights(), "--out", &s(out)];
+        seg3d(&[&args[..], &["--results", "coco"], more].concat())
+    };
+    let (in_turn, pipelined) = (dir.path().join("in_turn"), dir.path().join("pipelined"));
+    let a = detect(&in_turn, &["--no-pipeline"]);
+    let b = detect(&pipelined, &[]);
+    for o in [&a, &b] {
+        assert_eq!(o.status.code(), Some(5), "some images failed: {}", text(o));
+        let t = text(o);
+        assert!(t.contains("4 of 5 images written") && t.contains("1 of 5 images failed: 000002"), "{t}");
+    }
+    // Four images of detections.json, instances.png and overlay.png, and results.json.
+    assert_same_outputs(&in_turn, &pipelined, 4 * 3 + 1);
+    let lines = |o: &Output| -> Vec<String> {
+        String::from_utf8_lossy(&o.stderr).lines().filter(|l| l.starts_with("image ")).map(String::from).collect()
+    };
+    let names: Vec<String> = lines(&b).iter().map(|l| l["image ".len().."image ".len() + 6].to_string()).collect();
+    assert_eq!(lines(&b), lines(&a));
+    assert_eq!(names, ["000000", "000001", "000002", "000003", "000004"]);
+    assert!(lines(&b)[2].starts_with("image 000002 FAILED, skipped: "), "{:?}", lines(&b));
+    let results = json(&pipelined.join("results.json"));
+    let ids: Vec<u64> = results.as_array().unwrap().iter().map(|r| r["image_id"].as_u64().unwrap()).collect();
+    assert!(!ids.is_empty() && ids.windows(2).all(|w| w[0] <= w[1]) && !ids.contains(&2), "{ids:?}");
 }
 
 #[test]

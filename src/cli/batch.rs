@@ -1,5 +1,5 @@
-//! Many frames or images with one model load: the loop of `run` and `detect` over a set (for
-//! `run`, the next frame read and detected while one is lifted and written), with the progress
+//! Many frames or images with one model load: the loop of `run` and `detect` over a set (the
+//! next item read and detected while one is lifted and written), with the progress
 //! bar, failed items reported and skipped, the one COCO results file of the set, and the exit
 //! code.
 
@@ -35,23 +35,13 @@ impl ResultsFile<'_> {
     }
 }
 
-/// Runs `step(i)` for each item `names[i]` (`what`: `frame`, `image`), printing its message or
-/// its error (then skipping it) above the progress bar; then writes the `results` and the
-/// summary of what was written into `results.out`. Success when no item failed, the first
-/// error when all did, [`EXIT_SOME_FRAMES_FAILED`] otherwise.
-pub fn for_each(
-    names: &[String],
-    what: &str,
-    mut step: impl FnMut(usize) -> Result<String>,
-    results: ResultsFile<'_>,
-) -> Result<u8> {
-    for_each_staged(names, what, Overlap::Sequential, |_| (), |i, ()| step(i), results)
-}
-
-/// [`for_each`] with each item's step in two stages, `front(i)` then `back(i, its value)`,
-/// the front of the next item running during the back of this one when `overlap` says so
-/// ([`pipelined::run`]): the messages, results and exit code are those of the step
-/// `back(i, front(i))` run item after item.
+/// Runs each item `names[i]` (`what`: `frame`, `image`) in two stages, `front(i)` then
+/// `back(i, its value)`, the front of the next item running during the back of this one when
+/// `overlap` says so ([`pipelined::run`]), printing each item's message or its error (then
+/// skipping it) above the progress bar in item order; then writes the `results` and the summary
+/// of what was written into `results.out`. Success when no item failed, the first error when
+/// all did, [`EXIT_SOME_FRAMES_FAILED`] otherwise: the messages, results and exit code are those
+/// of `back(i, front(i))` run item after item.
 pub fn for_each_staged<A: Send>(
     names: &[String],
     what: &str,

@@ -1,6 +1,7 @@
 //! `seg3d detect`: 2D detection of colour images (no depth), one model load for all of them:
 //! per image `detections.json` (masks as COCO RLE), `instances.png` and `overlay.png`, and
-//! with `--results coco` one COCO results file for the set.
+//! with `--results coco` one COCO results file for the set. Several images run pipelined: the
+//! next image is read and detected while one is written (`--no-pipeline`: in turn).
 
 use std::cell::RefCell;
 use std::path::{Path, PathBuf};
@@ -19,6 +20,7 @@ use seg3d_lift::LiftConfig;
 use super::batch::{self, ResultsFile};
 use super::flags::{MaskFlags, ModelFlags};
 use super::output::prepare_out;
+use super::pipelined::Overlap;
 
 #[derive(Args)]
 pub struct DetectArgs {
@@ -38,6 +40,11 @@ pub struct DetectArgs {
     /// Write into an existing output folder.
     #[arg(long)]
     force: bool,
+    /// Run the images strictly one after the other (read, detect, write), instead of reading
+    /// and detecting the next image while one is written. The same files; for comparing and
+    /// measuring.
+    #[arg(long)]
+    no_pipeline: bool,
 }
 
 /// `detections.json`.
@@ -150,9 +157,15 @@ pub fn detect(a: DetectArgs) -> Result<u8> {
     }
 
     let results = RefCell::new(results);
-    let step = |i: usize| -> Result<String> {
+    // Reading and detecting an image (a second thread's work for the image after the one
+    // being written, unless --no-pipeline), then writing it, in order.
+    let front = |i: usize| -> Result<(Frame, Detected)> {
         let frame = read_image(&paths[i])?;
         let detected = Detected::on(&pipeline, &frame)?;
+        Ok((frame, detected))
+    };
+    let back = |i: usize, front: Result<(Frame, Detected)>| -> Result<String> {
+        let (frame, detected) = front?;
         let dir = a.out.join(outputs::file_safe_keep_case(&names[i]));
         prepare_out(&dir, a.force)?;
         write_image(&a, &paths[i], &frame, &detected, &categories, &dir)?;
@@ -160,7 +173,8 @@ pub fn detect(a: DetectArgs) -> Result<u8> {
         Ok(format!("{} detections", detected.instances.len()))
     };
     let file = ResultsFile { out: &a.out, results: &results, wanted: a.masks.results.is_some(), force: a.force };
-    batch::for_each(&names, "image", step, file)
+    let overlap = if a.no_pipeline { Overlap::Sequential } else { Overlap::Pipelined };
+    batch::for_each_staged(&names, "image", overlap, front, back, file)
 }
 
 /// The COCO results of one image.

@@ -29,13 +29,15 @@ pub fn files(dir: &Path) -> BTreeSet<PathBuf> {
     out
 }
 
-/// `value` without its timings: the objects `timings_ms` and `median_timings_ms` (the only
-/// fields that measure time) removed wherever they are.
+/// `value` without its timings: the objects `timings_ms` and `median_timings_ms` and the
+/// number `detect_ms` (`seg3d detect`'s; the only fields that measure time) removed wherever
+/// they are.
 fn without_timings(value: &mut Value) {
     match value {
         Value::Object(m) => {
             m.remove("timings_ms");
             m.remove("median_timings_ms");
+            m.remove("detect_ms");
             m.values_mut().for_each(without_timings);
         }
         Value::Array(a) => a.iter_mut().for_each(without_timings),
@@ -56,7 +58,8 @@ fn json_values(bytes: &[u8]) -> Vec<Value> {
 
 /// `sharded` holds exactly the files of `reference`, byte for byte, but for the timings of
 /// the JSON files (report.json's `timings_ms`, a map's `frames.jsonl` and `objects.json`
-/// timings: the only fields that measure time, compared as JSON without them); at least
+/// timings, `seg3d detect`'s `detections.json` `detect_ms`: the only fields that measure time,
+/// compared as JSON without them); at least
 /// `min_files` of them.
 pub fn assert_same_outputs(reference: &Path, sharded: &Path, min_files: usize) {
     let (want, got) = (files(reference), files(sharded));
@@ -65,7 +68,7 @@ pub fn assert_same_outputs(reference: &Path, sharded: &Path, min_files: usize) {
     for rel in &want {
         let (a, b) = (std::fs::read(reference.join(rel)).unwrap(), std::fs::read(sharded.join(rel)).unwrap());
         let name = rel.file_name().unwrap().to_string_lossy();
-        if matches!(&*name, "report.json" | "frames.jsonl" | "objects.json") {
+        if matches!(&*name, "report.json" | "frames.jsonl" | "objects.json" | "detections.json") {
             assert_eq!(json_values(&a), json_values(&b), "{} differs", rel.display());
         } else {
             assert!(a == b, "{} differs between the unsharded and the sharded run", rel.display());
