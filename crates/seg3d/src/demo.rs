@@ -94,10 +94,7 @@ pub const UNOCCLUDED_SHARE: f64 = 0.01;
 
 /// Reads a scene's ground truth.
 pub fn read_ground_truth(path: &Path) -> Result<GroundTruth> {
-    crate::inputs::exists(path, "ground truth")?;
-    let text = std::fs::read_to_string(path).map_err(|e| Error::input(format!("{}: {e}", path.display())))?;
-    serde_json::from_str(&text)
-        .map_err(|e| Error::input(format!("{} is not a seg3d synth ground truth: {e}", path.display())))
+    crate::inputs::read_json(path, "seg3d synth ground truth", "make it with `seg3d synth`")
 }
 
 /// Reads a 16-bit label image (0 = background, `id` = object).
@@ -499,14 +496,8 @@ pub fn calibration_samples_of_report(path: &Path) -> Result<(Vec<CalibrationSamp
         scenes: Vec<serde_json::Value>,
         objects: Vec<Row>,
     }
-    crate::inputs::exists(path, "demo report")?;
-    let text = std::fs::read_to_string(path).map_err(|e| Error::input(format!("{}: {e}", path.display())))?;
-    let report: Report = serde_json::from_str(&text).map_err(|e| {
-        Error::input(format!(
-            "{} is not a demo.json with measurement bounds ({e}); make it with this seg3d's `seg3d demo`",
-            path.display()
-        ))
-    })?;
+    let report: Report =
+        crate::inputs::read_json(path, "demo.json with measurement bounds", "make it with this seg3d's `seg3d demo`")?;
     let rows = report
         .objects
         .into_iter()

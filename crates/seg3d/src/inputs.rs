@@ -41,6 +41,15 @@ pub fn exists(path: &Path, what: impl Into<Message>) -> Result<()> {
     Err(Error::Input(message))
 }
 
+/// Reads the JSON file at `path` (`what` it should be, e.g. "size calibration"): a missing
+/// file, an unreadable one and one that is not that JSON are each an input error naming the
+/// file, the last with `fix` (how to make a good one).
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path, what: &str, fix: &str) -> Result<T> {
+    exists(path, what.to_string())?;
+    let text = std::fs::read_to_string(path).map_err(|e| Error::input(format!("{}: {e}", path.display())))?;
+    serde_json::from_str(&text).map_err(|e| Error::input(format!("{} is not a {what} ({e}); {fix}", path.display())))
+}
+
 /// Reads the colour image and checks it against the camera.
 pub fn read_color(path: &Path, camera: &Camera) -> Result<ColorImage> {
     exists(path, "colour image")?;

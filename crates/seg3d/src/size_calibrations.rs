@@ -20,14 +20,8 @@ pub fn beside(weights: &Path) -> PathBuf {
 
 /// Reads and checks the calibration at `path`.
 pub fn read(path: &Path) -> Result<SizeCalibration> {
-    crate::inputs::exists(path, "size calibration")?;
-    let text = std::fs::read_to_string(path).map_err(|e| Error::input(format!("{}: {e}", path.display())))?;
-    let calibration: SizeCalibration = serde_json::from_str(&text).map_err(|e| {
-        Error::input(format!(
-            "{} is not a seg3d size calibration ({e}); make one with `seg3d demo --calibrate-sizes`",
-            path.display()
-        ))
-    })?;
+    let calibration: SizeCalibration =
+        crate::inputs::read_json(path, "seg3d size calibration", "make one with `seg3d demo --calibrate-sizes`")?;
     calibration.validate().map_err(|e| Error::input(format!("{}: {e}", path.display())))?;
     Ok(calibration)
 }
